@@ -1,0 +1,81 @@
+# p3at_nmpc: one parameter file for the whole system (DESIGN section 5).
+#
+# The '/**:' section is read the same way by every node; each node also reads its own
+# '/**/NODE_NAME:' section ('/**/' so that a namespaced node still matches).  Values are the
+# paper's: Table I for the sensors and the motion noise, and the real-robot NMPC settings of
+# section IV.C.  A value outside its range stops the node at start-up with one line naming it;
+# 'ros2 param describe NODE NAME' prints every parameter's meaning and range.  A YAML empty
+# list ([]) reaches rclpy as "not set": the nodes read it as none.
+/**:
+  ros__parameters:
+    # Sample time of the sensors and of control [s]. Table I: 0.1.
+    dt: 0.1
+    # Seed of the plant's noise generators (actuator and sensors are independent streams).
+    seed: 1
+    # The plant's true start [x m, y m, theta rad]: 0.3 m and 0.2 rad off the reference.
+    initial_pose: [2.3, 0.0, 1.7707963267948966]
+    # The estimators' prior mean [x, y, theta] (the reference's start) ...
+    initial_estimate: [2.0, 0.0, 1.5707963267948966]
+    # ... and the diagonal of its covariance Sigma_0 [m^2, m^2, rad^2]. Table I: 0.1 I3.
+    initial_covariance: [0.1, 0.1, 0.1]
+
+    # Landmarks the range / bearing sensor sees [m] (the paper does not give them).
+    landmarks.x: [4.0, -4.0, -4.0, 4.0]
+    landmarks.y: [4.0, 4.0, -4.0, -4.0]
+
+    # Circular obstacles (18)-(19): centres and radii [m]; empty lists mean none.
+    obstacles.x: [-2.0]
+    obstacles.y: [0.0]
+    obstacles.radius: [0.3]
+    # Relative back-off eps of (19), one per obstacle, or empty for the default below.
+    obstacles.epsilon: []
+    obstacles.default_epsilon: 0.1
+
+    # Reference trajectory (17): circle | figure_eight | waypoints. The circle starts at
+    # (cx + R, cy) heading +pi/2 and runs counter-clockwise; the figure-eight crosses its
+    # centre at t = 0 heading +pi/4. t counts from the controller's first valid odometry.
+    trajectory.kind: circle
+    trajectory.center: [0.0, 0.0]
+    # Circle radius; figure-eight half-size [m].
+    trajectory.radius: 2.0
+    # Nominal reference speed v_r [m/s].
+    trajectory.speed: 0.5
+    # For kind waypoints: a C2 spline through these points (at least 3), run at 'speed'.
+    trajectory.waypoints.x: []
+    trajectory.waypoints.y: []
+    # Waypoints only: close the curve into a loop (otherwise it stops at the last point).
+    trajectory.closed: true
+
+    # Sensor noise (7)-(10), Table I: range [m], heading [rad], bearing [rad].
+    noise.sigma_range: 0.01
+    noise.sigma_heading: 0.001
+    noise.sigma_bearing: 0.001
+    # Motion noise (11)-(14), Table I: s_v^2 = a1 v^2 + a2 w^2, s_w^2 = a3 v^2 + a4 w^2.
+    noise.alpha: [0.01, 0.001, 0.001, 0.01]
+
+    # Input bounds (15)-(16) of the P3-AT [m/s, m/s, rad/s].
+    limits.v_min: 0.0
+    limits.v_max: 2.0
+    limits.w_max: 2.0
+    # cmd_vel type: false = geometry_msgs/Twist, true = TwistStamped (frame base_link).
+    cmd_vel_stamped: false
+
+/**/p3at_plant:
+  ros__parameters:
+    # Integration rate of the true state [Hz] (RK4, zero-order hold of the last command).
+    rate: 100.0
+    # No valid cmd_vel for this long stops the robot [s] (RosAria uses 0.6 s).
+    cmd_vel_timeout: 0.5
+    # Landmarks farther than this are not seen [m]; 0 means no limit.
+    sensors.max_range: 0.0
+    # Landmarks outside +-fov/2 of the heading are not seen [rad]; 2 pi sees all round.
+    sensors.field_of_view: 6.283185307179586
+    # false: the sensors fall silent (fault injection; ground truth is still published).
+    sensors.enabled: true
+    # Fault injection: the real [v, w] is scaled and offset (a slipping wheel).
+    faults.actuator_scale: [1.0, 1.0]
+    faults.actuator_bias: [0.0, 0.0]
+    # Publish /clock and run on simulated time, real_time_factor times faster than the wall
+    # clock (the other nodes then need use_sim_time: true). Default: real time.
+    clock.publish: false
+    clock.real_time_factor: 1.0

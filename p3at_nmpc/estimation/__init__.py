@@ -1,0 +1,1 @@
+"""State estimators of paper section III.A: the EKF and the MHE."""

@@ -1,0 +1,182 @@
+"""Start and stop the package's nodes as separate processes (no rclpy, no ros2 launch).
+
+``p3at launch`` and the system tests both use this: every node runs as
+``python -m p3at_nmpc.ros.<module> --ros-args ...`` in its own process group, with DDS
+discovery kept on this host (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless already
+set).  Stopping sends SIGINT (the nodes close cleanly: the recorder finishes its bag, a
+controller commands zero), then SIGTERM, then SIGKILL, so that nothing is left behind.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+from typing import IO, Mapping, Sequence
+
+import yaml
+
+__all__ = ['EXECUTABLES', 'ros_environment', 'NodeSpec', 'NodeProcess', 'NodeGroup',
+           'overrides_yaml']
+
+#: Console-script name -> (module, node name), as declared in setup.py (DESIGN section 3).
+EXECUTABLES = {
+    'plant_node': ('p3at_nmpc.ros.plant_node', 'p3at_plant'),
+    'ekf_node': ('p3at_nmpc.ros.ekf_node', 'ekf_estimator'),
+    'mhe_node': ('p3at_nmpc.ros.mhe_node', 'mhe_estimator'),
+    'nmpc_node': ('p3at_nmpc.ros.nmpc_node', 'nmpc_controller'),
+    'dfl_node': ('p3at_nmpc.ros.dfl_node', 'dfl_controller'),
+    'recorder_node': ('p3at_nmpc.ros.recorder_node', 'p3at_recorder'),
+}
+
+
+def ros_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
+    """The environment for a node: discovery on localhost and the ament index set if unset."""
+    env = dict(os.environ if base is None else base)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+    env.setdefault('PYTHONUNBUFFERED', '1')
+    return env
+
+
+def overrides_yaml(node_name: str, parameters: Mapping[str, object]) -> str:
+    """A parameter file that sets ``parameters`` for ``node_name`` in any namespace.
+
+    Overrides go into a node-specific section of a later ``--params-file`` rather than
+    ``-p name:=value``: rcl lets a node's own YAML section win over ``-p``, so ``-p`` could not
+    override a value that the main file sets in ``/**/NODE_NAME``.
+    """
+    values = {k: list(v) if isinstance(v, tuple) else v for k, v in parameters.items()}
+    return yaml.safe_dump({f'/**/{node_name}': {'ros__parameters': values}},
+                          default_flow_style=None)
+
+
+@dataclass
+class NodeSpec:
+    """One node to start: its executable, parameter files, overrides and remappings."""
+
+    executable: str
+    params_files: Sequence[str | os.PathLike] = ()
+    parameters: Mapping[str, object] = field(default_factory=dict)
+    remaps: Mapping[str, str] = field(default_factory=dict)
+    namespace: str = ''
+    log_level: str = ''
+
+    @property
+    def node_name(self) -> str:
+        """The node's name (DESIGN section 3)."""
+        return EXECUTABLES[self.executable][1]
+
+    def command(self, overrides_file: str | os.PathLike | None = None) -> list[str]:
+        """The command line: ``python -m MODULE --ros-args ...``.
+
+        ``overrides_file`` holds :attr:`parameters` (see :func:`overrides_yaml`); it is
+        passed after the other parameter files, so that it wins.
+        """
+        if self.executable not in EXECUTABLES:
+            raise ValueError(f'unknown executable {self.executable!r}; '
+                             f'known: {", ".join(EXECUTABLES)}')
+        cmd = [sys.executable, '-m', EXECUTABLES[self.executable][0], '--ros-args']
+        for f in list(self.params_files) + ([overrides_file] if overrides_file else []):
+            cmd += ['--params-file', str(f)]
+        for old, new in self.remaps.items():
+            cmd += ['-r', f'{old}:={new}']
+        if self.namespace:
+            cmd += ['-r', f'__ns:=/{self.namespace.strip("/")}']
+        if self.log_level:
+            cmd += ['--log-level', self.log_level]
+        return cmd
+
+
+class NodeProcess:
+    """A running node process with its output captured to a log file."""
+
+    def __init__(self, spec: NodeSpec, log_path: str | os.PathLike,
+                 env: Mapping[str, str] | None = None) -> None:
+        """Start the node described by ``spec``; its stdout and stderr go to ``log_path``."""
+        self.spec = spec
+        self.log_path = Path(log_path)
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        overrides = None
+        if spec.parameters:
+            overrides = self.log_path.with_suffix('.params.yaml')
+            overrides.write_text(overrides_yaml(spec.node_name, spec.parameters))
+        self._log: IO[bytes] = open(self.log_path, 'wb')
+        self.process = subprocess.Popen(spec.command(overrides), stdout=self._log,
+                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                        env=ros_environment(env), start_new_session=True)
+
+    @property
+    def name(self) -> str:
+        """The executable's name."""
+        return self.spec.executable
+
+    def alive(self) -> bool:
+        """Whether the process is still running."""
+        return self.process.poll() is None
+
+    def signal(self, signum: int) -> None:
+        """Send ``signum`` to the node's whole process group."""
+        if self.alive():
+            try:
+                os.killpg(self.process.pid, signum)
+            except ProcessLookupError:
+                pass
+
+    def stop(self, timeout: float = 10.0) -> int:
+        """SIGINT, then SIGTERM, then SIGKILL; return the exit status."""
+        for signum, wait in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0),
+                             (signal.SIGKILL, 3.0)):
+            self.signal(signum)
+            try:
+                self.process.wait(wait)
+                break
+            except subprocess.TimeoutExpired:
+                continue
+        self._log.close()
+        return self.process.returncode
+
+    def output(self) -> str:
+        """Everything the node printed so far."""
+        self._log.flush()
+        return self.log_path.read_text(errors='replace')
+
+
+class NodeGroup:
+    """Several node processes started together and stopped in reverse order."""
+
+    def __init__(self, log_dir: str | os.PathLike,
+                 env: Mapping[str, str] | None = None) -> None:
+        """Write each node's log into ``log_dir``."""
+        self.log_dir = Path(log_dir)
+        self.env = env
+        self.nodes: list[NodeProcess] = []
+
+    def start(self, spec: NodeSpec) -> NodeProcess:
+        """Start one more node."""
+        tag = f'{len(self.nodes):02d}_{spec.executable}'
+        node = NodeProcess(spec, self.log_dir / f'{tag}.log', self.env)
+        self.nodes.append(node)
+        return node
+
+    def failed(self) -> list[NodeProcess]:
+        """The nodes that have exited on their own."""
+        return [n for n in self.nodes if not n.alive()]
+
+    def stop(self, timeout: float = 10.0, first: Sequence[str] = ()) -> dict[str, int]:
+        """Stop every node (those named in ``first`` before the rest); return exit codes."""
+        order = [n for n in self.nodes if n.name in first]
+        order += [n for n in reversed(self.nodes) if n not in order]
+        return {n.name: n.stop(timeout) for n in order}
+
+    def __enter__(self) -> 'NodeGroup':
+        """Use as a context manager: every node is stopped on exit."""
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        """Stop every node."""
+        self.stop()
+

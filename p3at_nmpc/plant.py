@@ -1,0 +1,160 @@
+"""
+The simulated P3-AT: true state, actuator noise (11)-(14), sensors (7)-(10), collisions.
+
+The plant integrates the unicycle (1) with RK4 at its own rate under a zero-order hold of the
+commanded control, clipped to the P3-AT's bounds (15).  The real control deviates from the
+command as in (11)-(14): a standard-normal draw is held for one sample ``dt`` and scaled by
+the standard deviations of (14) at the current command, so the noise matches the model the
+estimators use whatever the integration rate.  Sensors give the heading and, for every
+configured landmark within range and field of view, range and bearing with Table I noise.
+
+Two independent random streams (actuator, sensors) are spawned from one seed, so that
+changing what is measured never changes the path the robot's wheels take (common random
+numbers across the paper's four cases).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import param, SharedConfig
+from .interfaces import Measurement
+from .model import landmark_measurement_np, MotionNoise, rk4_np, wrap_angle
+from .obstacles import clearance, Obstacle, obstacles_from_config
+
+__all__ = ['PlantConfig', 'Plant']
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Parameters of the simulated P3-AT that only the plant reads."""
+
+    rate: float = param(100.0, 'integration rate of the true state [Hz]', lo=1.0, hi=10000.0,
+                        runtime=False)
+    cmd_vel_timeout: float = param(
+        0.5, 'no valid cmd_vel for this long stops the robot [s] (a P3-AT driver watchdog)',
+        lo=0.0, lo_open=True, hi=60.0)
+    max_range: float = param(0.0, 'landmarks farther than this are not seen [m]; 0: no limit',
+                             name='sensors.max_range', lo=0.0, hi=1e6)
+    field_of_view: float = param(
+        6.283185307179586, 'landmarks outside +-fov/2 of the heading are not seen [rad]',
+        name='sensors.field_of_view', lo=0.0, lo_open=True, hi=6.283185307179586)
+    sensors_enabled: bool = param(True, 'publish sensor data (false: the sensors fall silent)',
+                                  name='sensors.enabled')
+    actuator_scale: tuple[float, ...] = param(
+        (1.0, 1.0), 'fault injection: the real [v, w] is scaled by this (a slipping wheel)',
+        name='faults.actuator_scale', length=2, lo=-10.0, hi=10.0)
+    actuator_bias: tuple[float, ...] = param(
+        (0.0, 0.0), 'fault injection: and offset by this [m/s, rad/s]',
+        name='faults.actuator_bias', length=2, lo=-5.0, hi=5.0)
+
+    def substeps(self, dt: float) -> int:
+        """Integration steps per sample ``dt`` at :attr:`rate` (at least one)."""
+        return max(1, int(round(dt * self.rate)))
+
+
+class Plant:
+    """
+    The true P3-AT of one run: seeded, deterministic for a given seed and command sequence.
+
+    The same object serves :mod:`p3at_nmpc.simulation` and ``plant_node``.
+    """
+
+    def __init__(self, shared: SharedConfig, config: PlantConfig = PlantConfig()) -> None:
+        """Place the robot at ``shared.initial_pose`` with generators seeded by ``shared.seed``."""
+        self.shared = shared
+        self.config = config
+        self.state = np.array(shared.initial_pose, dtype=float)
+        self.t = 0.0
+        self.landmarks = np.column_stack([shared.landmarks_x, shared.landmarks_y]).reshape(-1, 2)
+        self.obstacles: tuple[Obstacle, ...] = obstacles_from_config(shared)
+        self.noise = MotionNoise(tuple(shared.alpha))
+        actuator_seed, sensor_seed = np.random.SeedSequence(shared.seed).spawn(2)
+        self._actuator_rng = np.random.default_rng(actuator_seed)
+        self._sensor_rng = np.random.default_rng(sensor_seed)
+        self._held_draw = np.zeros(2)
+        self._draw_age = np.inf  # time since the held draw was taken [s]
+        self.real_control = np.zeros(2)
+        self.collisions = 0
+        self.min_clearance = float(clearance(self.state[:2], self.obstacles))
+        self._inside = self.min_clearance < 0.0
+
+    def set_obstacles(self, obstacles: tuple[Obstacle, ...]) -> None:
+        """Replace the obstacles (a runtime parameter change)."""
+        self.obstacles = tuple(obstacles)
+
+    def clip(self, u_cmd: np.ndarray) -> np.ndarray:
+        """Clip the command to the bounds (15); a non-finite command is refused."""
+        u = np.asarray(u_cmd, dtype=float)
+        if u.shape != (2,) or not np.all(np.isfinite(u)):
+            raise ValueError(f'plant command must be two finite numbers, got {u_cmd!r}')
+        s = self.shared
+        return np.array([np.clip(u[0], s.v_min, s.v_max), np.clip(u[1], -s.w_max, s.w_max)])
+
+    def step(self, u_cmd: np.ndarray, duration: float) -> float:
+        """
+        Advance the true state by ``duration`` [s] under the held command.
+
+        Integrates at :attr:`PlantConfig.rate`; returns the minimum obstacle clearance [m]
+        over the integration sub-steps (negative: inside an obstacle) and counts every entry
+        into an obstacle as a collision.  The noise (14) vanishes with the command, so a
+        stopped P3-AT does not creep.
+        """
+        u = self.clip(u_cmd)
+        steps = self.config.substeps(duration)
+        h = duration / steps
+        worst = np.inf
+        for _ in range(steps):
+            self.real_control = self._real_control(u, h)
+            self.state = rk4_np(self.state, self.real_control, h)
+            self.state[2] = wrap_angle(self.state[2])
+            self.t += h
+            worst = min(worst, self._track_clearance())
+        return float(worst)
+
+    def _real_control(self, u: np.ndarray, h: float) -> np.ndarray:
+        """Return the real control (11)-(12) for one integration step, with injected faults."""
+        if self._draw_age >= self.shared.dt - 1e-9:
+            self._held_draw = self._actuator_rng.standard_normal(2)
+            self._draw_age = 0.0
+        self._draw_age += h
+        real = u + np.sqrt(self.noise.variances(u)) * self._held_draw
+        return real * np.asarray(self.config.actuator_scale) + np.asarray(
+            self.config.actuator_bias)
+
+    def _track_clearance(self) -> float:
+        d = float(clearance(self.state[:2], self.obstacles))
+        inside = d < 0.0
+        if inside and not self._inside:
+            self.collisions += 1
+        self._inside = inside
+        self.min_clearance = min(self.min_clearance, d)
+        return d
+
+    def measure(self, t: float | None = None) -> Measurement:
+        """Take a noisy sensor sample (7)-(10) of the current true state, stamped ``t``."""
+        s = self.shared
+        t = self.t if t is None else t
+        heading = wrap_angle(self.state[2] + s.sigma_heading * self._sensor_rng.standard_normal())
+        if len(self.landmarks) == 0:
+            return Measurement(t=t, heading=heading)
+        true = landmark_measurement_np(self.state, self.landmarks)
+        n = len(self.landmarks)
+        ranges = true[:, 0] + s.sigma_range * self._sensor_rng.standard_normal(n)
+        bearings = wrap_angle(true[:, 1] + s.sigma_bearing * self._sensor_rng.standard_normal(n))
+        seen = self._visible(true) & (ranges > 0.0)
+        return Measurement(t=t, heading=heading, landmark_ids=np.flatnonzero(seen),
+                           ranges=ranges[seen], bearings=bearings[seen])
+
+    def _visible(self, true_range_bearing: np.ndarray) -> np.ndarray:
+        c = self.config
+        seen = np.abs(true_range_bearing[:, 1]) <= 0.5 * c.field_of_view + 1e-12
+        if c.max_range > 0.0:
+            seen &= true_range_bearing[:, 0] <= c.max_range
+        return seen
+
+    def velocity(self) -> np.ndarray:
+        """Return the true body velocity ``[v, w]`` over the last integration step."""
+        return self.real_control.copy()

@@ -1,0 +1,205 @@
+"""What every p3at_nmpc node shares: parameters from config dataclasses, diagnostics, main().
+
+A node lists its configuration sections (config dataclasses from the core); this base
+declares one ROS parameter per field with a :class:`ParameterDescriptor`, validates the
+start-up values (a bad one raises :class:`ConfigError`, which :func:`run_node` prints as one
+line before exiting with status 2), warns by name about parameters in the YAML that nobody
+declared (typos), validates runtime changes through the set-parameters callback (a refused
+change keeps the running value), and publishes one ``DiagnosticStatus`` named after the node
+on ``/diagnostics`` every second.
+"""
+
+from __future__ import annotations
+
+import difflib
+import signal
+import sys
+from typing import Any, Callable, Mapping
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+
+from ..config import ConfigError, from_values, param_specs, ParamSpec, validate_value
+
+__all__ = ['ConfiguredNode', 'run_node', 'OK', 'WARN', 'ERROR', 'STALE']
+
+OK = DiagnosticStatus.OK
+WARN = DiagnosticStatus.WARN
+ERROR = DiagnosticStatus.ERROR
+STALE = DiagnosticStatus.STALE
+
+#: Parameters that rclpy or ROS tooling declare themselves.
+_FOREIGN_PARAMETERS = {'use_sim_time', 'start_type_description_service', 'qos_overrides'}
+
+
+def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """The ROS descriptor of a config field: description, allowed range, read-only flag.
+
+    Types are dynamic so that ``dt: 1`` in YAML is accepted for a float; the values are
+    checked by :func:`p3at_nmpc.config.validate_value`, whose message names the range.
+    """
+    return ParameterDescriptor(
+        name=spec.ros_name, description=spec.description, dynamic_typing=True,
+        additional_constraints=('allowed ' + spec.range_text() +
+                                ('' if spec.runtime else '; fixed while the node runs')))
+
+
+def _plain(value: Any) -> Any:
+    """A parameter value as plain Python (array.array and lists become tuples)."""
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    return tuple(value)
+
+
+class ConfiguredNode(Node):
+    """A node whose parameters are the fields of core config dataclasses.
+
+    ``sections`` maps a key to ``(config class, ROS name prefix)``.  The current config of a
+    section is :meth:`config`; subclasses override :meth:`on_config_changed` to apply an
+    accepted runtime change and :meth:`diagnostic_values` to fill the diagnostics.
+    """
+
+    def __init__(self, node_name: str, sections: Mapping[str, tuple[type, str]],
+                 **kwargs: Any) -> None:
+        """Declare and validate every parameter of every section (ConfigError if bad)."""
+        super().__init__(node_name, **kwargs)
+        self._sections = dict(sections)
+        self._specs: dict[str, tuple[str, ParamSpec]] = {}
+        self._configs: dict[str, Any] = {}
+        for key, (cls, prefix) in self._sections.items():
+            values = {}
+            for spec in param_specs(cls, prefix):
+                default = spec.default if spec.default != () else None
+                value = self.declare_parameter(spec.ros_name, default, _descriptor(spec)).value
+                values[spec.ros_name] = validate_value(spec, _plain(value))
+                self._specs[spec.ros_name] = (key, spec)
+            self._configs[key] = from_values(cls, values, prefix)
+        self._warn_unknown_parameters()
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._diagnostics_timer = self.create_timer(1.0, self.publish_diagnostics)
+
+    def config(self, key: str) -> Any:
+        """The current (validated) configuration of section ``key``."""
+        return self._configs[key]
+
+    def on_config_changed(self, key: str, config: Any) -> None:
+        """Apply an accepted runtime change of section ``key`` (default: nothing to do)."""
+
+    def check_config(self, key: str, config: Any) -> str | None:
+        """Return why a proposed runtime config cannot be applied, or None (default: fine)."""
+        return None
+
+    def diagnostic_values(self) -> tuple[int, str, dict[str, Any]]:
+        """Return ``(level, message, values)`` for this node's diagnostic status."""
+        return OK, 'running', {}
+
+    def publish_diagnostics(self) -> None:
+        """Publish this node's status on ``/diagnostics`` (called every second)."""
+        level, message, values = self.diagnostic_values()
+        status = DiagnosticStatus(level=level, name=self.get_name(), message=message,
+                                  hardware_id=self.get_fully_qualified_name())
+        status.values = [KeyValue(key=k, value=_plain_text(v)) for k, v in values.items()]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics_pub.publish(msg)
+
+    def _warn_unknown_parameters(self) -> None:
+        known = set(self._specs) | _FOREIGN_PARAMETERS
+        for name in sorted(self._parameter_overrides):
+            if name in known or name.startswith('qos_overrides.'):
+                continue
+            close = difflib.get_close_matches(name, sorted(self._specs), n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ''
+            self.get_logger().warning(f"unknown parameter '{name}' is ignored{hint}")
+
+    def _proposed(self, parameters: list[Parameter]) -> dict[str, Any]:
+        """Validate a batch of changes and return the new config per touched section."""
+        changed: dict[str, dict[str, Any]] = {}
+        for p in parameters:
+            if p.name not in self._specs:
+                continue
+            key, spec = self._specs[p.name]
+            if not spec.runtime:
+                raise ConfigError(f"parameter '{p.name}' cannot change while the node runs "
+                                  '(restart the node with the new value)')
+            value = validate_value(spec, _plain(p.value))
+            changed.setdefault(key, {})[p.name] = value
+        proposed = {}
+        for key, values in changed.items():
+            cls, prefix = self._sections[key]
+            current = {s.ros_name: getattr(self._configs[key], s.field_name)
+                       for s in param_specs(cls, prefix)}
+            current.update(values)
+            proposed[key] = from_values(cls, current, prefix)
+        return proposed
+
+    def _validate_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        try:
+            proposed = self._proposed(parameters)
+            for key, config in proposed.items():
+                reason = self.check_config(key, config)
+                if reason:
+                    raise ConfigError(reason)
+        except ConfigError as err:
+            self.get_logger().warning(f'refused parameter change: {err}')
+            return SetParametersResult(successful=False, reason=str(err))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters: list[Parameter]) -> None:
+        for key, config in self._proposed(parameters).items():
+            self._configs[key] = config
+            self.on_config_changed(key, config)
+
+    def on_shutdown(self) -> None:
+        """Last words before the node is destroyed (a controller commands zero here)."""
+
+
+def _plain_text(value: Any) -> str:
+    """A diagnostic value as a plain decimal string (DESIGN section 4)."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, float):
+        return np.format_float_positional(value, trim='-')
+    return str(value)
+
+
+def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> None:
+    """Run a node until Ctrl-C or SIGTERM: the body of every console script's ``main``.
+
+    SIGINT and SIGTERM interrupt the spin while the context is still valid, so that
+    :meth:`ConfiguredNode.on_shutdown` can still publish (a controller's zero command).  A
+    :class:`ConfigError` at start-up prints one line and exits with status 2.
+    """
+    rclpy.init(args=sys.argv if args is None else args,
+               signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
+    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+    node = None
+    status = 0
+    try:
+        node = factory()
+        rclpy.spin(node)
+    except ConfigError as err:
+        print(f'error: {err}', file=sys.stderr)
+        status = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            if isinstance(node, ConfiguredNode):
+                node.on_shutdown()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    sys.exit(status)
