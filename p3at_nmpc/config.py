@@ -59,8 +59,8 @@ class ParamSpec:
         if self.choices is not None:
             parts.append('one of ' + ', '.join(self.choices))
         if self.lo is not None or self.hi is not None:
-            lo = '-inf' if self.lo is None else f'{self.lo:g}'
-            hi = 'inf' if self.hi is None else f'{self.hi:g}'
+            lo = '-inf' if self.lo is None else _number_text(self.lo)
+            hi = 'inf' if self.hi is None else _number_text(self.hi)
             parts.append(f'{"(" if self.lo_open else "["}{lo}, {hi}]')
         if self.length is not None:
             parts.append(f'exactly {self.length} elements')
@@ -72,6 +72,13 @@ class ParamSpec:
     def kind_key(self) -> str:
         """Return the parameter's type as a short word: float, int, bool, str, floats, ...."""
         return self.kind if isinstance(self.kind, str) else self.kind.__name__
+
+
+def _number_text(value: float) -> str:
+    """Write a bound exactly when it is a whole number (2147483647, not 2.14748e+09)."""
+    if float(value).is_integer() and abs(value) < 1e15:
+        return str(int(value))
+    return f'{value:g}'
 
 
 _KIND_WORDS = {

@@ -24,7 +24,7 @@ from .interfaces import Measurement
 from .model import landmark_measurement_np, MotionNoise, rk4_np, wrap_angle
 from .obstacles import clearance, Obstacle, obstacles_from_config
 
-__all__ = ['PlantConfig', 'Plant']
+__all__ = ['PlantConfig', 'ClockConfig', 'Plant']
 
 
 @dataclass(frozen=True)
@@ -53,6 +53,17 @@ class PlantConfig:
     def substeps(self, dt: float) -> int:
         """Integration steps per sample ``dt`` at :attr:`rate` (at least one)."""
         return max(1, int(round(dt * self.rate)))
+
+
+@dataclass(frozen=True)
+class ClockConfig:
+    """How the plant keeps time."""
+
+    publish: bool = param(False, 'publish /clock and run on simulated time (others then set '
+                                 'use_sim_time: true)', name='clock.publish', runtime=False)
+    real_time_factor: float = param(1.0, 'simulated seconds per wall-clock second when '
+                                         'clock.publish is true', name='clock.real_time_factor',
+                                    lo=0.01, hi=100.0, runtime=False)
 
 
 class Plant:

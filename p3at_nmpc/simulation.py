@@ -18,6 +18,7 @@ import numpy as np
 
 from .config import SharedConfig
 from .interfaces import ControlInfo, Controller, Estimator, Measurement
+from .model import wrap_angle
 from .plant import Plant, PlantConfig
 from .trajectory import make_trajectory, Trajectory
 
@@ -90,7 +91,7 @@ class SimResult:
     def localisation_error(self) -> np.ndarray:
         """Return the estimate's error ``x_hat - x_true`` (K, 3), heading wrapped."""
         err = self.x_hat - self.x_true
-        err[:, 2] = np.pi - np.mod(np.pi - err[:, 2], 2.0 * np.pi)
+        err[:, 2] = wrap_angle(err[:, 2])
         return err
 
     def after(self, t0: float) -> np.ndarray:

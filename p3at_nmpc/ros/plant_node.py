@@ -17,8 +17,6 @@ than the wall clock; the other nodes then run with ``use_sim_time: true``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -33,26 +31,15 @@ from visualization_msgs.msg import Marker, MarkerArray
 from .conversions import (command_from_twist, heading_msg, landmarks_msg, MessageError,
                           ODOM_FRAME, odometry_msg)
 from .node_base import ConfiguredNode, ERROR, OK, run_node, WARN
-from ..config import param, SharedConfig
+from ..config import SharedConfig
 from ..obstacles import obstacles_from_config
-from ..plant import Plant, PlantConfig
+from ..plant import ClockConfig, Plant, PlantConfig
 
-__all__ = ['PlantNode', 'ClockConfig', 'main']
+__all__ = ['PlantNode', 'main']
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
-@dataclass(frozen=True)
-class ClockConfig:
-    """How the plant keeps time."""
-
-    publish: bool = param(False, 'publish /clock and run on simulated time (others then set '
-                                 'use_sim_time: true)', name='clock.publish', runtime=False)
-    real_time_factor: float = param(1.0, 'simulated seconds per wall-clock second when '
-                                         'clock.publish is true', name='clock.real_time_factor',
-                                    lo=0.01, hi=100.0, runtime=False)
 
 
 class PlantNode(ConfiguredNode):
