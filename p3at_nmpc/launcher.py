@@ -1,4 +1,5 @@
-"""Start and stop the package's nodes as separate processes (no rclpy, no ros2 launch).
+"""
+Start and stop the package's nodes as separate processes (no rclpy, no ros2 launch).
 
 ``p3at launch`` and the system tests both use this: every node runs as
 ``python -m p3at_nmpc.ros.<module> --ros-args ...`` in its own process group, with DDS
@@ -34,7 +35,7 @@ EXECUTABLES = {
 
 
 def ros_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
-    """The environment for a node: discovery on localhost and the ament index set if unset."""
+    """Return the environment for a node: discovery on localhost, the ament index set."""
     env = dict(os.environ if base is None else base)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
@@ -43,7 +44,8 @@ def ros_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
 
 
 def overrides_yaml(node_name: str, parameters: Mapping[str, object]) -> str:
-    """A parameter file that sets ``parameters`` for ``node_name`` in any namespace.
+    """
+    Return a parameter file that sets ``parameters`` for ``node_name`` in any namespace.
 
     Overrides go into a node-specific section of a later ``--params-file`` rather than
     ``-p name:=value``: rcl lets a node's own YAML section win over ``-p``, so ``-p`` could not
@@ -67,11 +69,12 @@ class NodeSpec:
 
     @property
     def node_name(self) -> str:
-        """The node's name (DESIGN section 3)."""
+        """Return the node's name (DESIGN section 3)."""
         return EXECUTABLES[self.executable][1]
 
     def command(self, overrides_file: str | os.PathLike | None = None) -> list[str]:
-        """The command line: ``python -m MODULE --ros-args ...``.
+        """
+        Return the command line: ``python -m MODULE --ros-args ...``.
 
         ``overrides_file`` holds :attr:`parameters` (see :func:`overrides_yaml`); it is
         passed after the other parameter files, so that it wins.
@@ -111,11 +114,11 @@ class NodeProcess:
 
     @property
     def name(self) -> str:
-        """The executable's name."""
+        """Return the executable's name."""
         return self.spec.executable
 
     def alive(self) -> bool:
-        """Whether the process is still running."""
+        """Return whether the process is still running."""
         return self.process.poll() is None
 
     def signal(self, signum: int) -> None:
@@ -140,7 +143,7 @@ class NodeProcess:
         return self.process.returncode
 
     def output(self) -> str:
-        """Everything the node printed so far."""
+        """Return everything the node printed so far."""
         self._log.flush()
         return self.log_path.read_text(errors='replace')
 
@@ -163,7 +166,7 @@ class NodeGroup:
         return node
 
     def failed(self) -> list[NodeProcess]:
-        """The nodes that have exited on their own."""
+        """Return the nodes that have exited on their own."""
         return [n for n in self.nodes if not n.alive()]
 
     def stop(self, timeout: float = 10.0, first: Sequence[str] = ()) -> dict[str, int]:
@@ -179,4 +182,3 @@ class NodeGroup:
     def __exit__(self, *exc: object) -> None:
         """Stop every node."""
         self.stop()
-

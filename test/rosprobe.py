@@ -31,7 +31,7 @@ class Probe:
         self.node.create_subscription(msg_type, topic, record, qos)
 
     def publisher(self, topic: str, msg_type: type, qos: QoSProfile | int = 10):
-        """A publisher on ``topic`` (created once)."""
+        """Return a publisher on ``topic`` (created once)."""
         if topic not in self._publishers:
             self._publishers[topic] = self.node.create_publisher(msg_type, topic, qos)
         return self._publishers[topic]

@@ -10,17 +10,16 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 import numpy as np
-import pytest
-from rclpy.qos import (DurabilityPolicy, QoSProfile, qos_profile_sensor_data,
-                       ReliabilityPolicy)
-from sensor_msgs.msg import Imu, PointCloud2, PointField
-from visualization_msgs.msg import MarkerArray
-
 from p3at_nmpc.launcher import NodeGroup, NodeSpec, overrides_yaml
 from p3at_nmpc.model import landmark_measurement_np, rk4_np
 from p3at_nmpc.ros.conversions import (parse_heading, parse_landmarks, pose_from_odometry,
                                        stamp_to_seconds)
+import pytest
+from rclpy.qos import (DurabilityPolicy, qos_profile_sensor_data, QoSProfile,
+                       ReliabilityPolicy)
 from rosprobe import Probe
+from sensor_msgs.msg import Imu, PointCloud2, PointField
+from visualization_msgs.msg import MarkerArray
 
 pytestmark = pytest.mark.ros
 

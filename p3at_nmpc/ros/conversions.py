@@ -1,4 +1,5 @@
-"""Conversions between ROS messages and the core's numpy arrays (DESIGN section 4).
+"""
+Conversions between ROS messages and the core's numpy arrays (DESIGN section 4).
 
 Parsers of incoming messages raise :class:`MessageError` with a one-line reason for anything
 malformed or non-finite, so that a node can count, warn (throttled) and carry on.
@@ -34,7 +35,7 @@ class MessageError(ValueError):
 
 
 def seconds_to_stamp(t: float) -> Time:
-    """A ``builtin_interfaces/Time`` for ``t`` seconds (t >= 0)."""
+    """Return a ``builtin_interfaces/Time`` for ``t`` seconds (t >= 0)."""
     sec = int(math.floor(t))
     nanosec = int(round((t - sec) * 1e9))
     if nanosec >= 1_000_000_000:
@@ -43,17 +44,17 @@ def seconds_to_stamp(t: float) -> Time:
 
 
 def stamp_to_seconds(stamp: Time) -> float:
-    """Seconds of a ``builtin_interfaces/Time``."""
+    """Return seconds of a ``builtin_interfaces/Time``."""
     return stamp.sec + stamp.nanosec * 1e-9
 
 
 def yaw_to_quaternion(yaw: float) -> Quaternion:
-    """The quaternion of a rotation by ``yaw`` about z."""
+    """Return the quaternion of a rotation by ``yaw`` about z."""
     return Quaternion(x=0.0, y=0.0, z=math.sin(0.5 * yaw), w=math.cos(0.5 * yaw))
 
 
 def quaternion_to_yaw(q: Quaternion) -> float:
-    """The yaw of a quaternion (normalised first); :class:`MessageError` if degenerate."""
+    """Return the yaw of a quaternion (normalised first); :class:`MessageError` if degenerate."""
     values = (q.x, q.y, q.z, q.w)
     if not all(math.isfinite(v) for v in values):
         raise MessageError('orientation is not finite')
@@ -67,7 +68,8 @@ def quaternion_to_yaw(q: Quaternion) -> float:
 def odometry_msg(stamp: Time, pose: np.ndarray, covariance: np.ndarray | None = None,
                  v: float = 0.0, w: float = 0.0, frame_id: str = ODOM_FRAME,
                  child_frame_id: str = BASE_FRAME) -> Odometry:
-    """A ``nav_msgs/Odometry`` of a planar pose ``[x, y, theta]`` and body twist ``v, w``.
+    """
+    Return a ``nav_msgs/Odometry`` of a planar pose ``[x, y, theta]`` and body twist ``v, w``.
 
     ``covariance`` (3, 3) over (x, y, yaw) fills the matching entries of the 6x6 pose
     covariance (row-major x, y, z, rotX, rotY, rotZ); z, roll and pitch get a tiny variance.
@@ -91,7 +93,7 @@ def odometry_msg(stamp: Time, pose: np.ndarray, covariance: np.ndarray | None = 
 
 
 def pose_from_odometry(msg: Odometry) -> tuple[np.ndarray, np.ndarray]:
-    """The planar pose ``[x, y, theta]`` and its (3, 3) covariance from an Odometry message."""
+    """Return the planar pose ``[x, y, theta]`` and its (3, 3) covariance from Odometry."""
     p = msg.pose.pose.position
     if not (math.isfinite(p.x) and math.isfinite(p.y)):
         raise MessageError('odometry position is not finite')
@@ -102,7 +104,7 @@ def pose_from_odometry(msg: Odometry) -> tuple[np.ndarray, np.ndarray]:
 
 
 def heading_msg(stamp: Time, heading: float, sigma: float) -> Imu:
-    """A ``sensor_msgs/Imu`` carrying only the heading (7): unused covariances marked -1."""
+    """Return a ``sensor_msgs/Imu`` carrying only the heading (7): unused covariances marked -1."""
     msg = Imu()
     msg.header.stamp = stamp
     msg.header.frame_id = BASE_FRAME
@@ -115,7 +117,7 @@ def heading_msg(stamp: Time, heading: float, sigma: float) -> Imu:
 
 
 def parse_heading(msg: Imu) -> float:
-    """The heading [rad] from an Imu message; :class:`MessageError` if it has none."""
+    """Return the heading [rad] from an Imu message; :class:`MessageError` if it has none."""
     if msg.orientation_covariance[0] == -1.0:
         raise MessageError('Imu message has no orientation (orientation_covariance[0] = -1)')
     return quaternion_to_yaw(msg.orientation)
@@ -140,7 +142,7 @@ _NUMPY_OF_POINTFIELD = {PointField.FLOAT32: 'f4', PointField.FLOAT64: 'f8',
 
 def landmarks_msg(stamp: Time, ids: Sequence[int], ranges: Sequence[float],
                   bearings: Sequence[float]) -> PointCloud2:
-    """The ``sensors/landmarks`` PointCloud2: one point per landmark seen (DESIGN section 4)."""
+    """Return the ``sensors/landmarks`` PointCloud2, one point per landmark seen (DESIGN 4)."""
     n = len(ids)
     data = np.zeros(n, dtype=_LANDMARK_DTYPE)
     r = np.asarray(ranges, dtype=float)
@@ -167,7 +169,8 @@ def landmarks_msg(stamp: Time, ids: Sequence[int], ranges: Sequence[float],
 
 def parse_landmarks(msg: PointCloud2, n_landmarks: int
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """Landmark ids, ranges and bearings from a ``sensors/landmarks`` PointCloud2.
+    """
+    Return landmark ids, ranges and bearings from a ``sensors/landmarks`` PointCloud2.
 
     The fields are located by name, so any offsets and point step are accepted as long as
     they are consistent.  Points whose range or bearing is not finite, or whose range is not
@@ -229,7 +232,7 @@ def measurement_from_msgs(t: float, heading: float | None = None,
 
 def twist_msg(v: float, w: float, stamped: bool, stamp: Time | None = None
               ) -> Twist | TwistStamped:
-    """A ``cmd_vel`` message: Twist, or TwistStamped in ``base_link`` when ``stamped``."""
+    """Return a ``cmd_vel`` message: Twist, or TwistStamped in ``base_link`` when ``stamped``."""
     twist = Twist()
     twist.linear.x = float(v)
     twist.angular.z = float(w)
@@ -253,7 +256,7 @@ def command_from_twist(msg: Twist | TwistStamped) -> np.ndarray:
 
 
 def path_msg(stamp: Time, poses: np.ndarray, frame_id: str = ODOM_FRAME) -> Path:
-    """A ``nav_msgs/Path`` of planar poses (N, 3)."""
+    """Return a ``nav_msgs/Path`` of planar poses (N, 3)."""
     msg = Path()
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id

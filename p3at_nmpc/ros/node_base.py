@@ -1,4 +1,5 @@
-"""What every p3at_nmpc node shares: parameters from config dataclasses, diagnostics, main().
+"""
+What every p3at_nmpc node shares: parameters from config dataclasses, diagnostics, main().
 
 A node lists its configuration sections (config dataclasses from the core); this base
 declares one ROS parameter per field with a :class:`ParameterDescriptor`, validates the
@@ -39,7 +40,8 @@ _FOREIGN_PARAMETERS = {'use_sim_time', 'start_type_description_service', 'qos_ov
 
 
 def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
-    """The ROS descriptor of a config field: description, allowed range, read-only flag.
+    """
+    Return the ROS descriptor of a config field: description, allowed range, read-only flag.
 
     Types are dynamic so that ``dt: 1`` in YAML is accepted for a float; the values are
     checked by :func:`p3at_nmpc.config.validate_value`, whose message names the range.
@@ -51,14 +53,15 @@ def _descriptor(spec: ParamSpec) -> ParameterDescriptor:
 
 
 def _plain(value: Any) -> Any:
-    """A parameter value as plain Python (array.array and lists become tuples)."""
+    """Return a parameter value as plain Python (array.array and lists become tuples)."""
     if value is None or isinstance(value, (bool, int, float, str)):
         return value
     return tuple(value)
 
 
 class ConfiguredNode(Node):
-    """A node whose parameters are the fields of core config dataclasses.
+    """
+    A node whose parameters are the fields of core config dataclasses.
 
     ``sections`` maps a key to ``(config class, ROS name prefix)``.  The current config of a
     section is :meth:`config`; subclasses override :meth:`on_config_changed` to apply an
@@ -87,7 +90,7 @@ class ConfiguredNode(Node):
         self._diagnostics_timer = self.create_timer(1.0, self.publish_diagnostics)
 
     def config(self, key: str) -> Any:
-        """The current (validated) configuration of section ``key``."""
+        """Return the current (validated) configuration of section ``key``."""
         return self._configs[key]
 
     def on_config_changed(self, key: str, config: Any) -> None:
@@ -159,11 +162,11 @@ class ConfiguredNode(Node):
             self.on_config_changed(key, config)
 
     def on_shutdown(self) -> None:
-        """Last words before the node is destroyed (a controller commands zero here)."""
+        """Return last words before the node is destroyed (a controller commands zero here)."""
 
 
 def _plain_text(value: Any) -> str:
-    """A diagnostic value as a plain decimal string (DESIGN section 4)."""
+    """Return a diagnostic value as a plain decimal string (DESIGN section 4)."""
     if isinstance(value, bool):
         return 'true' if value else 'false'
     if isinstance(value, float):
@@ -176,7 +179,8 @@ def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> None:
-    """Run a node until Ctrl-C or SIGTERM: the body of every console script's ``main``.
+    """
+    Run a node until Ctrl-C or SIGTERM: the body of every console script's ``main``.
 
     SIGINT and SIGTERM interrupt the spin while the context is still valid, so that
     :meth:`ConfiguredNode.on_shutdown` can still publish (a controller's zero command).  A

@@ -1,4 +1,5 @@
-"""``plant_node`` (node ``p3at_plant``): the simulated P3-AT over ROS.
+"""
+``plant_node`` (node ``p3at_plant``): the simulated P3-AT over ROS.
 
 Subscribes ``cmd_vel`` (Twist, or TwistStamped with ``cmd_vel_stamped: true``), integrates
 the true state at ``rate`` Hz with a zero-order hold of the last valid command (clipped to
@@ -91,7 +92,7 @@ class PlantNode(ConfiguredNode):
         return Clock(clock_type=ClockType.STEADY_TIME).now().nanoseconds * 1e-9
 
     def _now(self) -> Time:
-        """The plant's time as a ROS time: simulated (clock mode) or the node clock."""
+        """Return the plant's time as a ROS time: simulated (clock mode) or the node clock."""
         if self.clock_pub is not None:
             return Time(nanoseconds=int(round(self.plant.t * 1e9)))
         return self.get_clock().now()
@@ -111,7 +112,7 @@ class PlantNode(ConfiguredNode):
             self._stopped = False
 
     def _held_command(self) -> np.ndarray:
-        """The zero-order-held command, or zero once the watchdog has expired."""
+        """Return the zero-order-held command, or zero once the watchdog has expired."""
         if self._last_command is None:
             return np.zeros(2)
         age = (self._now() - self._last_command).nanoseconds * 1e-9
@@ -206,7 +207,7 @@ class PlantNode(ConfiguredNode):
             self.plant.config = config
 
     def diagnostic_values(self):
-        """Counters and the loop rate for ``/diagnostics`` (DESIGN section 4 keys)."""
+        """Return counters and the loop rate for ``/diagnostics`` (DESIGN section 4 keys)."""
         p = self.plant
         level, message = OK, 'running'
         if self._stopped and self._last_command is not None:

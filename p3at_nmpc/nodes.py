@@ -1,0 +1,84 @@
+"""
+Which configuration sections each node declares, known without starting it (no rclpy).
+
+``p3at launch --set NAME=VALUE`` uses this to send an override only to the nodes that have
+that parameter (and to check it before anything starts); ``p3at sim`` uses it to read the
+same YAML sections the nodes would read.
+"""
+
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+from .config import ConfigError, param_specs, ParamSpec, validate_value
+from .launcher import EXECUTABLES
+from .yaml_config import parse_assignment
+
+__all__ = ['NODE_NAMES', 'NODE_SECTIONS', 'node_specs', 'route_overrides',
+           'default_params_file']
+
+#: Executable -> node name (DESIGN section 3).
+NODE_NAMES = {exe: node for exe, (_, node) in EXECUTABLES.items()}
+
+#: Node name -> its configuration sections as ``'module:Class'`` (imported when needed).
+NODE_SECTIONS = {
+    'p3at_plant': ('p3at_nmpc.config:SharedConfig', 'p3at_nmpc.plant:PlantConfig',
+                   'p3at_nmpc.plant:ClockConfig'),
+    'ekf_estimator': ('p3at_nmpc.config:SharedConfig', 'p3at_nmpc.estimation.ekf:EkfConfig'),
+    'mhe_estimator': ('p3at_nmpc.config:SharedConfig', 'p3at_nmpc.estimation.mhe:MheConfig'),
+    'nmpc_controller': ('p3at_nmpc.config:SharedConfig', 'p3at_nmpc.control.nmpc:NmpcConfig'),
+    'dfl_controller': ('p3at_nmpc.config:SharedConfig', 'p3at_nmpc.control.dfl:DflConfig'),
+    'p3at_recorder': ('p3at_nmpc.bag.recording:RecorderConfig',),
+}
+
+#: Parameters every rclpy node has.
+_COMMON = ('use_sim_time',)
+
+
+def _load(path: str) -> type:
+    module, name = path.split(':')
+    return getattr(importlib.import_module(module), name)
+
+
+def node_specs(node_name: str) -> dict[str, ParamSpec]:
+    """Return every parameter of ``node_name``: ROS name -> spec."""
+    specs: dict[str, ParamSpec] = {}
+    for path in NODE_SECTIONS[node_name]:
+        specs.update({s.ros_name: s for s in param_specs(_load(path))})
+    return specs
+
+
+def route_overrides(assignments: Iterable[str], node_names: Sequence[str]
+                    ) -> dict[str, dict[str, Any]]:
+    """
+    Map ``[NODE:]NAME=VALUE`` overrides to the nodes that declare NAME, validated.
+
+    Raises :class:`ConfigError` for a parameter no listed node has, or a bad value.
+    """
+    routed: dict[str, dict[str, Any]] = {n: {} for n in node_names}
+    schemas = {n: node_specs(n) for n in node_names}
+    for text in assignments:
+        target, _, rest = text.partition(':') if ':' in text.split('=')[0] else ('', '', text)
+        name, value = parse_assignment(rest)
+        nodes = [target] if target else list(node_names)
+        if target and target not in routed:
+            raise ConfigError(f"--set {text}: no node '{target}' is launched "
+                              f'({", ".join(node_names)})')
+        takers = [n for n in nodes if name in schemas[n] or name in _COMMON]
+        if not takers:
+            raise ConfigError(f"--set {text}: no launched node has a parameter '{name}'")
+        for n in takers:
+            routed[n][name] = validate_value(schemas[n][name], value) \
+                if name in schemas[n] else value
+    return routed
+
+
+def default_params_file() -> Path:
+    """``config/p3at.yaml`` of the source tree, or of the installed package share."""
+    source = Path(__file__).resolve().parents[1] / 'config' / 'p3at.yaml'
+    if source.is_file():
+        return source
+    from ament_index_python.packages import get_package_share_directory
+    return Path(get_package_share_directory('p3at_nmpc')) / 'config' / 'p3at.yaml'

@@ -1,0 +1,189 @@
+"""
+``p3at launch``: the whole system over real DDS, recorded, then reported.
+
+Starts ``recorder_node``, ``plant_node``, the chosen estimator and the chosen controller as
+separate processes with one parameter file (plus ``--set`` overrides), waits until every
+node reports on ``/diagnostics``, runs for ``--duration`` seconds, stops the nodes in a safe
+order (controller first, so the robot stops; recorder last, so the bag holds the end), and
+writes the report beside the bag: ``OUT/bag/``, ``OUT/*.png``, ``OUT/metrics.json``,
+``OUT/logs/``.  This is a stand-in for ``ros2 launch`` where ROS 2 is installed from PyPI;
+``launch/p3at_nmpc.launch.py`` is the same system for a full ROS 2 install.
+"""
+
+from __future__ import annotations
+
+import argparse
+from datetime import datetime, timezone
+import json
+from pathlib import Path
+import sys
+import time
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray
+import rclpy
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+import yaml
+
+from ..config import ConfigError
+from ..launcher import NodeGroup, NodeSpec, ros_environment
+from ..nodes import default_params_file, NODE_NAMES, route_overrides
+
+__all__ = ['add_arguments', 'run']
+
+#: The order in which the nodes are stopped: the controller first, the recorder last.
+STOP_ORDER = ('nmpc_node', 'dfl_node', 'ekf_node', 'mhe_node', 'plant_node', 'recorder_node')
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Return the options of ``p3at launch`` (DESIGN section 3)."""
+    parser.add_argument('--estimator', choices=('ekf', 'mhe'), default='mhe')
+    parser.add_argument('--controller', choices=('nmpc', 'dfl'), default='nmpc')
+    parser.add_argument('--params', type=Path, default=None,
+                        help='parameter file (default: the package config/p3at.yaml)')
+    parser.add_argument('--set', dest='overrides', action='append', default=[],
+                        metavar='[NODE:]NAME=VALUE',
+                        help='override a parameter in every node that has it, or in NODE only')
+    parser.add_argument('--duration', type=float, default=60.0,
+                        help='seconds to run once every node is up (default 60)')
+    parser.add_argument('--out', type=Path, default=None,
+                        help='output directory (default out/run-UTCTIME)')
+    parser.add_argument('--namespace', default='', help='run the whole system under /NAME')
+    parser.add_argument('--startup-timeout', type=float, default=180.0,
+                        help='seconds to wait for every node (the first NMPC build compiles C)')
+    parser.add_argument('--no-report', action='store_true', help='record only')
+
+
+class _Monitor:
+    """Watches ``/diagnostics`` in the launcher process to know which nodes are up."""
+
+    def __init__(self, namespace: str) -> None:
+        rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+        self.node = Node('p3at_launch_monitor')
+        self.prefix = '/' + namespace.strip('/') + '/' if namespace.strip('/') else '/'
+        self.latest: dict[str, dict[str, str]] = {}
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.hardware_id == self.prefix + status.name:
+                self.latest[status.name] = {kv.key: kv.value for kv in status.values}
+
+    def spin(self, seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            rclpy.spin_once(self.node, timeout_sec=min(0.1, max(0.0, deadline - time.monotonic())))
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _progress(monitor: _Monitor, elapsed: float, duration: float, controller: str) -> str:
+    plant = monitor.latest.get('p3at_plant', {})
+    ctrl = monitor.latest.get(controller, {})
+    return (f'\r  t = {elapsed:5.1f} / {duration:.0f} s   robot at ({plant.get("x", "?")}, '
+            f'{plant.get("y", "?")})   {controller} {ctrl.get("status", "?")}, '
+            f'{ctrl.get("solve_time_ms", "?")} ms   collisions {plant.get("collisions", "?")}  ')
+
+
+def _specs(args: argparse.Namespace, params: Path, overrides: dict[str, dict[str, Any]],
+           bag_dir: Path) -> list[NodeSpec]:
+    executables = ['recorder_node', 'plant_node', f'{args.estimator}_node',
+                   f'{args.controller}_node']
+    specs = []
+    for exe in executables:
+        values = dict(overrides.get(NODE_NAMES[exe], {}))
+        if exe == 'recorder_node':
+            values['output'] = str(bag_dir)
+        specs.append(NodeSpec(exe, [params], values, namespace=args.namespace))
+    return specs
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the system; return 0 if every node ran and stopped cleanly."""
+    params = args.params or default_params_file()
+    stamp = datetime.now(timezone.utc).strftime('%Y%m%d-%H%M%S')
+    out = (args.out or Path('out') / f'run-{stamp}').resolve()
+    bag_dir = out / 'bag'
+    if bag_dir.exists():
+        print(f'error: {bag_dir} exists; choose another --out', file=sys.stderr)
+        return 2
+    estimator, controller = f'{args.estimator}_estimator', f'{args.controller}_controller'
+    try:
+        overrides = route_overrides(args.overrides, ['p3at_recorder', 'p3at_plant', estimator,
+                                                     controller])
+    except ConfigError as err:
+        print(f'error: {err}', file=sys.stderr)
+        return 2
+    out.mkdir(parents=True, exist_ok=True)
+    (out / 'launch.yaml').write_text(yaml.safe_dump({
+        'estimator': args.estimator, 'controller': args.controller, 'params': str(params),
+        'overrides': {n: {k: list(v) if isinstance(v, tuple) else v for k, v in o.items()}
+                      for n, o in overrides.items()},
+        'duration': args.duration, 'namespace': args.namespace}))
+    env = ros_environment()
+    print(f'p3at launch: {args.estimator.upper()} + {args.controller.upper()} over DDS '
+          f'(ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}), '
+          f'params {params}, output {out}')
+    monitor = _Monitor(args.namespace)
+    status = 0
+    with NodeGroup(out / 'logs', env) as group:
+        for spec in _specs(args, params, overrides, bag_dir):
+            group.start(spec)
+        wanted = {'p3at_recorder', 'p3at_plant', estimator, controller}
+        start = time.monotonic()
+        while set(monitor.latest) < wanted and not group.failed():
+            if time.monotonic() - start > args.startup_timeout:
+                break
+            monitor.spin(0.2)
+        missing = wanted - set(monitor.latest)
+        if missing or group.failed():
+            for node in group.failed():
+                print(f'\nerror: {node.name} exited with status {node.process.returncode}:\n'
+                      + node.output()[-2000:], file=sys.stderr)
+            if missing:
+                print(f'error: no diagnostics from {", ".join(sorted(missing))} after '
+                      f'{time.monotonic() - start:.0f} s (logs in {out / "logs"})',
+                      file=sys.stderr)
+            status = 1
+        else:
+            print(f'  every node is up after {time.monotonic() - start:.1f} s; '
+                  f'running {args.duration:g} s (Ctrl-C stops early)')
+            status = _run_for(args.duration, monitor, group, controller)
+        codes = group.stop(first=STOP_ORDER)
+    monitor.close()
+    bad = {name: code for name, code in codes.items() if code not in (0, None)}
+    if bad:
+        print(f'warning: nodes exited with {bad}; logs in {out / "logs"}', file=sys.stderr)
+    print(f'  bag: {bag_dir}')
+    if status == 0 and not args.no_report:
+        status = _report(bag_dir, out, args)
+    return status
+
+
+def _run_for(duration: float, monitor: _Monitor, group: NodeGroup, controller: str) -> int:
+    start = time.monotonic()
+    try:
+        while (elapsed := time.monotonic() - start) < duration:
+            monitor.spin(0.5)
+            sys.stdout.write(_progress(monitor, elapsed, duration, controller))
+            sys.stdout.flush()
+            if group.failed():
+                names = ', '.join(n.name for n in group.failed())
+                print(f'\nerror: {names} stopped during the run', file=sys.stderr)
+                return 1
+    except KeyboardInterrupt:
+        print('\n  interrupted: stopping')
+    print()
+    return 0
+
+
+def _report(bag_dir: Path, out: Path, args: argparse.Namespace) -> int:
+    from ..report.command import report  # matplotlib only when a report is asked for
+    metrics = report(bag_dir, out, title=f'{args.estimator.upper()}-{args.controller.upper()}',
+                     namespace=args.namespace)
+    print(f'  figures and metrics: {out}')
+    print(json.dumps(metrics, indent=2))
+    return 0
