@@ -30,7 +30,7 @@ NODE_SECTIONS = {
     'mhe_estimator': ('p3at_nmpc.config:SharedConfig', 'p3at_nmpc.estimation.mhe:MheConfig'),
     'nmpc_controller': ('p3at_nmpc.config:SharedConfig', 'p3at_nmpc.control.nmpc:NmpcConfig'),
     'dfl_controller': ('p3at_nmpc.config:SharedConfig', 'p3at_nmpc.control.dfl:DflConfig'),
-    'p3at_recorder': ('p3at_nmpc.bag.recording:RecorderConfig',),
+    'p3at_recorder': ('p3at_nmpc.config:SharedConfig', 'p3at_nmpc.bag.recording:RecorderConfig'),
 }
 
 #: Parameters every rclpy node has.

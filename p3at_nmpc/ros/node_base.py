@@ -174,22 +174,35 @@ def _plain_text(value: Any) -> str:
     return str(value)
 
 
-def _raise_keyboard_interrupt(signum: int, frame: Any) -> None:
+def _ignore_signals() -> None:
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, signal.SIG_IGN)
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    """End the spin on the first SIGINT or SIGTERM; ignore later ones while shutting down."""
+    _ignore_signals()
     raise KeyboardInterrupt
 
 
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> None:
     """
-    Run a node until Ctrl-C or SIGTERM: the body of every console script's ``main``.
+    Run a node until Ctrl-C or SIGTERM, then exit: the body of every console script.
 
-    SIGINT and SIGTERM interrupt the spin while the context is still valid, so that
-    :meth:`ConfiguredNode.on_shutdown` can still publish (a controller's zero command).  A
-    :class:`ConfigError` at start-up prints one line and exits with status 2.
+    Our own signal handlers (not rclpy's) end the spin while the context is still valid, so
+    that :meth:`ConfiguredNode.on_shutdown` can still publish (a controller's zero command)
+    and close files (the recorder's bag); a second signal cannot interrupt that.  Exit
+    status: 0 after a clean stop; 2 for unreadable arguments or a bad parameter (one line on
+    stderr, no traceback); 1 for an I/O error.
     """
-    rclpy.init(args=sys.argv if args is None else args,
-               signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, _raise_keyboard_interrupt)
-    signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
+    try:
+        rclpy.init(args=sys.argv if args is None else args,
+                   signal_handler_options=SignalHandlerOptions.NO)
+    except RuntimeError as err:  # rclpy's RCLError: the --ros-args do not parse
+        print(f'error: {str(err).split(", at ")[0]}', file=sys.stderr)
+        sys.exit(2)
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _interrupt)
     node = None
     status = 0
     try:
@@ -198,12 +211,20 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> None
     except ConfigError as err:
         print(f'error: {err}', file=sys.stderr)
         status = 2
+    except OSError as err:
+        print(f'error: {err}', file=sys.stderr)
+        status = 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        _ignore_signals()
         if node is not None:
-            if isinstance(node, ConfiguredNode):
-                node.on_shutdown()
+            try:
+                if isinstance(node, ConfiguredNode):
+                    node.on_shutdown()
+            except OSError as err:
+                print(f'error: {err}', file=sys.stderr)
+                status = 1
             node.destroy_node()
         rclpy.try_shutdown()
     sys.exit(status)

@@ -16,26 +16,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 import functools
 import importlib
-import signal
-import sys
 from typing import Any, Sequence
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor
-import rclpy
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
+from .node_base import ConfiguredNode, OK, run_node, WARN
 from ..bag.metadata import TopicInfo
 from ..bag.msgdefs import message_definition, MessageDefinitionError
 from ..bag.qos import QosProfile
 from ..bag.recording import (default_output, matches_all, RecorderConfig, subscription_qos,
                              TopicSelector)
 from ..bag.writer import BagWriter
-from ..config import ConfigError, from_values, param_specs, validate_value
+from ..config import ConfigError, SharedConfig
 
 __all__ = ['RecorderNode', 'main', 'qos_from_rclpy', 'qos_to_rclpy']
 
@@ -70,23 +63,6 @@ def _message_class(type_name: str) -> type:
         raise ImportError(f'message type {type_name} is not installed ({err})') from None
 
 
-def _declare_config(node: Node) -> RecorderConfig:
-    """Declare the parameters of :class:`RecorderConfig` and return their validated values."""
-    values = {}
-    for spec in param_specs(RecorderConfig):
-        descriptor = ParameterDescriptor(
-            name=spec.ros_name, description=spec.description, read_only=True,
-            dynamic_typing=True, additional_constraints='allowed ' + spec.range_text())
-        default = None if spec.default == () else spec.default  # rclpy cannot type ()
-        value = node.declare_parameter(spec.ros_name, default, descriptor).value
-        if spec.kind_key == 'strs' and isinstance(value, str):
-            raise ConfigError(f"parameter '{spec.ros_name}' = {value!r} is invalid (not a "
-                              f'list): allowed a list of strings, e.g. {spec.ros_name}:=[a, b]')
-        values[spec.ros_name] = validate_value(
-            spec, tuple(value) if isinstance(value, (list, tuple)) else value)
-    return from_values(RecorderConfig, values)
-
-
 @dataclass(frozen=True)
 class _Recorded:
     """A topic being recorded: its subscription, message type and subscription QoS."""
@@ -96,7 +72,7 @@ class _Recorded:
     qos: QosProfile
 
 
-class RecorderNode(Node):
+class RecorderNode(ConfiguredNode):
     """Record the selected topics of the ROS graph into a new bag until closed."""
 
     def __init__(self, **kwargs: Any) -> None:
@@ -104,21 +80,19 @@ class RecorderNode(Node):
 
         A bad parameter raises :class:`ConfigError` before anything is created on disk.
         """
-        super().__init__(NODE_NAME, **kwargs)
-        self.config = _declare_config(self)
+        super().__init__(NODE_NAME, {'shared': (SharedConfig, ''), 'recorder': (RecorderConfig, '')}, **kwargs)
+        self.settings: RecorderConfig = self.config('recorder')
         try:  # fail now, not per topic, when the ament index is missing (AMENT_PREFIX_PATH)
             message_definition(DIAGNOSTICS_TYPE)
         except MessageDefinitionError as err:
             raise ConfigError(f'cannot record: {err}') from None
-        self._selector = TopicSelector([self._resolve(t) for t in self.config.topics],
-                                       self.config.topic_regex, self.config.exclude_regex)
-        self.writer = self._open_bag(self.config.output or default_output())
+        self._selector = TopicSelector([self._resolve(t) for t in self.settings.topics],
+                                       self.settings.topic_regex, self.settings.exclude_regex)
+        self.writer = self._open_bag(self.settings.output or default_output())
         self._recorded: dict[str, _Recorded] = {}
         self._skipped: dict[str, str] = {}
-        self._diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_timer(self.config.discovery_period, self.discover)
-        self.create_timer(self.config.flush_period, self.writer.flush)
-        self.create_timer(1.0, self.publish_diagnostics)
+        self.create_timer(self.settings.discovery_period, self.discover)
+        self.create_timer(self.settings.flush_period, self.writer.flush)
         self.get_logger().info(f'recording into {self.writer.bag_dir}')
         self.discover()
 
@@ -189,82 +163,26 @@ class RecorderNode(Node):
         self.writer.write(topic, received, data, info.get('source_timestamp') or received,
                           info.get('publication_sequence_number') or 0)
 
-    def publish_diagnostics(self) -> None:
-        """Publish the recorder's status on ``/diagnostics``."""
+    def diagnostic_values(self) -> tuple[int, str, dict[str, Any]]:
+        """Return the recorder's counters for ``/diagnostics``."""
         writer = self.writer
         values = {'messages_recorded': writer.message_count, 'topics': len(writer.topics),
                   'bytes_written': writer.bytes_written, 'flushes': writer.flush_count}
-        level = DiagnosticStatus.WARN if self._skipped else DiagnosticStatus.OK
-        message = (f'{len(self._skipped)} topics not (fully) recorded' if self._skipped
-                   else f'recording into {writer.bag_dir}')
-        status = DiagnosticStatus(
-            level=level, name=self.get_name(), message=message,
-            hardware_id=self.get_fully_qualified_name(),
-            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self._diagnostics.publish(array)
+        if self._skipped:
+            return WARN, f'{len(self._skipped)} topics not (fully) recorded', values
+        return OK, f'recording into {writer.bag_dir}', values
 
-    def close(self) -> None:
-        """Complete the bag: summary and metadata.yaml."""
+    def on_shutdown(self) -> None:
+        """Complete the bag: summary and metadata.yaml (OSError: run p3at bag-repair)."""
         metadata = self.writer.close()
         self.get_logger().info(f'closed {self.writer.bag_dir}: {metadata["message_count"]} '
                                f'messages on {len(self.writer.topics)} topics')
 
 
-def _ignore_signals() -> None:
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, signal.SIG_IGN)
-
-
-def _interrupt(signum: int, frame: Any) -> None:
-    """End the spin on the first SIGINT or SIGTERM; ignore later ones while the bag closes."""
-    _ignore_signals()
-    raise KeyboardInterrupt
-
-
-def main(args: list[str] | None = None) -> int:
-    """Run the recorder until SIGINT or SIGTERM; return the exit status.
-
-    The status is 0 after a clean close, 2 for bad arguments or parameters, 1 when the bag
-    cannot be written; each error is one line on stderr.  Our own signal handlers (not
-    rclpy's) end the spin, so that the context is still valid while the bag closes, and a
-    second signal cannot interrupt the closing.
-    """
-    try:
-        rclpy.init(args=sys.argv if args is None else args,
-                   signal_handler_options=SignalHandlerOptions.NO)
-    except RuntimeError as err:  # rclpy's RCLError: the --ros-args do not parse
-        print(f'error: {str(err).split(", at ")[0]}', file=sys.stderr)
-        return 2
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, _interrupt)
-    node = None
-    status = 0
-    try:
-        node = RecorderNode()
-        rclpy.spin(node)
-    except ConfigError as err:
-        print(f'error: {err}', file=sys.stderr)
-        status = 2
-    except OSError as err:
-        print(f'error: cannot write the bag: {err}', file=sys.stderr)
-        status = 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        _ignore_signals()
-        if node is not None:
-            try:
-                node.close()
-            except OSError as err:
-                print(f'error: cannot complete the bag ({err}); run p3at bag-repair on it',
-                      file=sys.stderr)
-                status = 1
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+def main(args: list[str] | None = None) -> None:
+    """Console script ``recorder_node``: record until SIGINT or SIGTERM (exit 0; 2 if bad)."""
+    run_node(RecorderNode, args)
 
 
 if __name__ == '__main__':
-    sys.exit(main())
+    main()
