@@ -80,7 +80,8 @@ class RecorderNode(ConfiguredNode):
 
         A bad parameter raises :class:`ConfigError` before anything is created on disk.
         """
-        super().__init__(NODE_NAME, {'shared': (SharedConfig, ''), 'recorder': (RecorderConfig, '')}, **kwargs)
+        super().__init__(NODE_NAME, {'shared': (SharedConfig, ''),
+                                     'recorder': (RecorderConfig, '')}, **kwargs)
         self.settings: RecorderConfig = self.config('recorder')
         try:  # fail now, not per topic, when the ament index is missing (AMENT_PREFIX_PATH)
             message_definition(DIAGNOSTICS_TYPE)
