@@ -48,8 +48,9 @@ def load_parameters(paths: Sequence[str | os.PathLike], node_name: str,
     """
     Return the parameter values that node ``node_name`` in ``namespace`` would receive.
 
-    ``overrides`` (e.g. from ``--set name=value``) win over every file.  Empty lists are
-    dropped, as rcl reports them as "not set" (DESIGN section 5).
+    ``overrides`` (e.g. from ``--set name=value``) win over every file.  An empty list is
+    kept: rcl passes it as "not set", which replaces the declared default, so that
+    ``obstacles.x: []`` means no obstacle (DESIGN section 5).
     """
     fqn = '/' + '/'.join(p for p in (namespace.strip('/'), node_name) if p)
     values: dict[str, Any] = {}
@@ -68,7 +69,7 @@ def load_parameters(paths: Sequence[str | os.PathLike], node_name: str,
                 raise ConfigError(f"{path}: section '{key}' lacks 'ros__parameters'")
             values.update(_flatten(section['ros__parameters'] or {}))
     values.update(overrides or {})
-    return {k: v for k, v in values.items() if v != []}
+    return values
 
 
 def parse_assignment(text: str) -> tuple[str, Any]:

@@ -1,0 +1,320 @@
+"""
+The paper's four cases (EKF-DFL, MHE-DFL, MHE-NMPC, EKF-NMPC) over seeds: ``p3at compare``.
+
+Every case runs the in-process :class:`~p3at_nmpc.simulation.Simulation` of a named
+:class:`Scenario` for each seed, with common random numbers: a seed is the plant's seed, so
+the same seed gives every case the same actuator and sensor noise draws (the true paths then
+differ only through the controls).  Runs are spread over worker processes; the figures of each
+case are reduced to :class:`~p3at_nmpc.metrics.Metrics` in the worker, and the mean with its
+95 % confidence interval over seeds is reported per case.
+
+A scenario is data: a name, a description and parameter overrides keyed by node name
+(``'/**'`` for the shared parameters every node reads) over the parameter file, normally
+``config/p3at.yaml``.  An override must name a parameter its node declares
+(:func:`p3at_nmpc.nodes.node_specs`), so that a renamed parameter fails loudly instead of
+leaving a scenario silently at its defaults.
+
+The estimators and controllers are built by a *builder*, by default through
+:mod:`p3at_nmpc.factory` from the nodes' parameter values (node names ``ekf_estimator``,
+``mhe_estimator``, ``nmpc_controller``, ``dfl_controller``); the cases and the builder are
+arguments, so that other combinations or stand-ins run the same way.
+"""
+
+from __future__ import annotations
+
+import argparse
+from concurrent.futures import as_completed, ProcessPoolExecutor
+from dataclasses import dataclass, field
+import os
+from pathlib import Path
+import sys
+import time
+from typing import Any, Callable, Mapping, Sequence, TextIO
+
+from .config import ConfigError, from_values, param_specs, SharedConfig
+from .interfaces import Controller, Estimator
+from .metrics import (compute_metrics, DEFAULT_COLUMNS, markdown_table, Metrics, summarise,
+                      Summary, World)
+from .nodes import default_params_file, node_specs
+from .plant import Plant, PlantConfig
+from .report.figures import comparison_figure, write_json, write_report
+from .simulation import SimResult, Simulation
+from .yaml_config import load_parameters
+
+__all__ = ['Case', 'PAPER_CASES', 'Scenario', 'SCENARIOS', 'ESTIMATOR_NODES',
+           'CONTROLLER_NODES', 'PLANT_NODE', 'node_values', 'factory_builder', 'Comparison',
+           'run_comparison', 'write_comparison', 'Progress', 'add_arguments', 'run']
+
+PLANT_NODE = 'p3at_plant'
+ESTIMATOR_NODES = {'ekf': 'ekf_estimator', 'mhe': 'mhe_estimator'}
+CONTROLLER_NODES = {'nmpc': 'nmpc_controller', 'dfl': 'dfl_controller'}
+_SHARED_NAMES = frozenset(s.ros_name for s in param_specs(SharedConfig))
+
+
+@dataclass(frozen=True)
+class Case:
+    """One combination of the paper: a label, an estimator name and a controller name."""
+
+    label: str
+    estimator: str
+    controller: str
+
+
+#: The paper's four cases, in its order (section IV.B).
+PAPER_CASES = (Case('EKF-DFL', 'ekf', 'dfl'), Case('MHE-DFL', 'mhe', 'dfl'),
+               Case('MHE-NMPC', 'mhe', 'nmpc'), Case('EKF-NMPC', 'ekf', 'nmpc'))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named set of parameter overrides, ``{node name or '/**': {ROS name: value}}``."""
+
+    name: str
+    description: str
+    overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    duration: float = 140.0  # [s], as the independent reproduction
+
+
+_NO_OBSTACLE = {'obstacles.x': [], 'obstacles.y': [], 'obstacles.radius': [],
+                'obstacles.epsilon': []}
+
+SCENARIOS = {s.name: s for s in (
+    Scenario('paper', 'config/p3at.yaml as shipped'),
+    Scenario('paper_short_horizon',
+             "the paper's simulation settings: T_H = 1 s (N = 10 of 0.1 s) at dt = 0.1 s",
+             {'/**': {'dt': 0.1}, 'nmpc_controller': {'horizon_steps': 10, 'horizon_dt': 0.1}}),
+    Scenario('free_space', 'config/p3at.yaml without the obstacle', {'/**': _NO_OBSTACLE}),
+)}
+
+
+def node_values(scenario: Scenario, paths: Sequence[str | os.PathLike[str]],
+                nodes: Sequence[str], seed: int) -> dict[str, dict[str, Any]]:
+    """
+    Return each node's parameter values under ``scenario`` with the plant seed ``seed``.
+
+    The overrides are applied after the files (an empty list then means none, as DESIGN
+    section 5 reads it).  Raises :class:`ConfigError` for an override that names no shared
+    parameter (``'/**'``) or no parameter of its node.
+    """
+    for section, overrides in scenario.overrides.items():
+        known = _SHARED_NAMES if section == '/**' else node_specs(section)
+        for name in overrides:
+            if name not in known:
+                raise ConfigError(f"scenario '{scenario.name}': {section} has no parameter "
+                                  f"'{name}'")
+    out = {}
+    for node in nodes:
+        values = load_parameters(paths, node)
+        values.update(scenario.overrides.get('/**', {}))
+        values.update(scenario.overrides.get(node, {}))
+        values['seed'] = seed
+        out[node] = values
+    return out
+
+
+Built = tuple[Controller, Estimator | Callable[[Plant], Estimator] | None]
+Builder = Callable[[Case, SharedConfig, Mapping[str, Mapping[str, Any]]], Built]
+
+
+def factory_builder(case: Case, shared: SharedConfig,
+                    values: Mapping[str, Mapping[str, Any]]) -> Built:
+    """Build the case's controller and estimator through :mod:`p3at_nmpc.factory`."""
+    from . import factory  # the nodes' factory; imported here so that stand-ins need none
+    estimator = factory.make_estimator(case.estimator, shared,
+                                       values[ESTIMATOR_NODES[case.estimator]])
+    controller = factory.make_controller(case.controller, shared,
+                                         values[CONTROLLER_NODES[case.controller]])
+    return controller, estimator
+
+
+@dataclass(frozen=True)
+class _Task:
+    """One case on one seed, as sent to a worker process."""
+
+    index: int
+    case: Case
+    seed: int
+    scenario: Scenario
+    paths: tuple[str, ...]
+    duration: float
+    transient: float
+    builder: Builder
+    keep_run: bool
+
+
+def _run_task(task: _Task) -> tuple[int, int, Metrics, SimResult | None]:
+    try:
+        nodes = [PLANT_NODE] + [node for node in (ESTIMATOR_NODES.get(task.case.estimator),
+                                                  CONTROLLER_NODES.get(task.case.controller))
+                                if node]
+        values = node_values(task.scenario, task.paths, nodes, task.seed)
+        shared = from_values(SharedConfig, values[PLANT_NODE])
+        controller, estimator = task.builder(task.case, shared, values)
+        run = Simulation(shared, controller, estimator, task.duration,
+                         from_values(PlantConfig, values[PLANT_NODE])).run()
+    except Exception as err:
+        err.add_note(f'in case {task.case.label}, seed {task.seed}')
+        raise
+    metrics = compute_metrics(run, World.from_config(shared), transient=task.transient)
+    return task.index, task.seed, metrics, run if task.keep_run else None
+
+
+class Progress:
+    """A one-line progress bar on a text stream (stderr), redrawn in place."""
+
+    def __init__(self, total: int, label: str, stream: TextIO | None = sys.stderr,
+                 width: int = 30) -> None:
+        """Count ``total`` runs under ``label``; a None stream draws nothing."""
+        self.total, self.label, self.stream, self.width = total, label, stream, width
+        self.done = 0
+        self.start = time.monotonic()
+
+    def advance(self) -> None:
+        """Count one more finished run and redraw."""
+        self.done += 1
+        if self.stream is None:
+            return
+        filled = self.width * self.done // max(self.total, 1)
+        elapsed = time.monotonic() - self.start
+        left = elapsed / self.done * (self.total - self.done)
+        self.stream.write(f'\r{self.label} [{"#" * filled}{"." * (self.width - filled)}] '
+                          f'{self.done}/{self.total} runs, {elapsed:.0f} s, ~{left:.0f} s left')
+        if self.done == self.total:
+            self.stream.write('\n')
+        self.stream.flush()
+
+
+@dataclass
+class Comparison:
+    """The cases' metrics over seeds, and the first seed's run of each case for figures."""
+
+    scenario: Scenario
+    cases: tuple[Case, ...]
+    seeds: tuple[int, ...]
+    duration: float
+    metrics: dict[str, list[Metrics]]  # case label -> one per seed, in seed order
+    runs: dict[str, SimResult]  # case label -> the run of the first seed
+    world: World
+
+    def summaries(self) -> dict[str, dict[str, Summary]]:
+        """Return the mean and 95 % interval of every figure, per case."""
+        return {label: summarise(runs) for label, runs in self.metrics.items()}
+
+    def markdown(self, columns: Sequence[str] = DEFAULT_COLUMNS) -> str:
+        """Return the table of means with 95 % intervals, one row per case."""
+        title = (f'{self.scenario.name}: {self.scenario.description}; {len(self.seeds)} seeds, '
+                 f'{self.duration:g} s, mean ± 95 % interval')
+        return markdown_table(self.summaries(), columns, title=title, key='case')
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return everything as JSON-ready values (summaries and the per-seed figures)."""
+        summaries = self.summaries()
+        return {
+            'scenario': self.scenario.name, 'description': self.scenario.description,
+            'overrides': {k: dict(v) for k, v in self.scenario.overrides.items()},
+            'duration_s': self.duration, 'seeds': list(self.seeds),
+            'cases': [{'label': c.label, 'estimator': c.estimator, 'controller': c.controller,
+                       'summary': {k: s.to_dict() for k, s in summaries[c.label].items()},
+                       'runs': [m.to_dict() for m in self.metrics[c.label]]}
+                      for c in self.cases]}
+
+
+def run_comparison(scenario: str | Scenario = 'paper', seeds: int = 20, *,
+                   cases: Sequence[Case] = PAPER_CASES, builder: Builder = factory_builder,
+                   paths: Sequence[str | os.PathLike[str]] | None = None,
+                   duration: float | None = None, first_seed: int = 1, workers: int = 2,
+                   transient: float = 10.0,
+                   progress: TextIO | None = sys.stderr) -> Comparison:
+    """
+    Run every case of ``cases`` on seeds ``first_seed .. first_seed + seeds - 1``.
+
+    ``scenario`` is a name of :data:`SCENARIOS` or a :class:`Scenario`; ``paths`` the parameter
+    files (default ``config/p3at.yaml``); ``duration`` overrides the scenario's.
+    ``workers`` processes run in parallel (1: in this process).  ``builder`` must be picklable
+    (a module-level function) when ``workers`` > 1.
+    """
+    if isinstance(scenario, str):
+        if scenario not in SCENARIOS:
+            raise ConfigError(f"unknown scenario '{scenario}': allowed "
+                              f'{", ".join(SCENARIOS)}')
+        scenario = SCENARIOS[scenario]
+    files = tuple(os.fspath(p) for p in (paths or (default_params_file(),)))
+    duration = scenario.duration if duration is None else duration
+    seed_list = tuple(range(first_seed, first_seed + seeds))
+    tasks = [_Task(i, case, seed, scenario, files, duration, transient, builder,
+                   seed == seed_list[0])
+             for i, case in enumerate(cases) for seed in seed_list]
+    bar = Progress(len(tasks), f'compare {scenario.name}', progress)
+    results = []
+    if workers <= 1:
+        for task in tasks:
+            results.append(_run_task(task))
+            bar.advance()
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(_run_task, task) for task in tasks]
+            try:
+                for future in as_completed(futures):
+                    results.append(future.result())
+                    bar.advance()
+            except BaseException:
+                pool.shutdown(cancel_futures=True)
+                raise
+    metrics: dict[str, list[Metrics]] = {case.label: [] for case in cases}
+    runs = {}
+    for index, seed, m, run in sorted(results, key=lambda r: (r[0], r[1])):
+        metrics[cases[index].label].append(m)
+        if run is not None:
+            runs[cases[index].label] = run
+    shared = from_values(SharedConfig, node_values(scenario, files, (PLANT_NODE,),
+                                                   first_seed)[PLANT_NODE])
+    return Comparison(scenario, tuple(cases), seed_list, duration, metrics, runs,
+                      World.from_config(shared))
+
+
+def write_comparison(comparison: Comparison, out_dir: str | os.PathLike[str]) -> None:
+    """
+    Write ``compare.json``, ``compare.md`` and ``trajectories.png`` into ``out_dir``.
+
+    Each case's first-seed run also gets a full report in ``out_dir/cases/<label>/``.
+    """
+    os.makedirs(out_dir, exist_ok=True)
+    write_json(os.path.join(out_dir, 'compare.json'), comparison.to_dict())
+    with open(os.path.join(out_dir, 'compare.md'), 'w') as f:
+        f.write(comparison.markdown() + '\n\n![trajectories](trajectories.png)\n')
+    seed = comparison.seeds[0]
+    comparison_figure(comparison.runs, comparison.world,
+                      f'{comparison.scenario.name}, seed {seed}').savefig(
+        os.path.join(out_dir, 'trajectories.png'), dpi=110)
+    for label, run in comparison.runs.items():
+        write_report(run, os.path.join(out_dir, 'cases', label), f'{label}, seed {seed}',
+                     comparison.world)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the options of ``p3at compare`` (DESIGN section 3)."""
+    parser.add_argument('--scenario', choices=tuple(SCENARIOS), default='paper',
+                        help='; '.join(f'{s.name}: {s.description}' for s in SCENARIOS.values()))
+    parser.add_argument('--seeds', type=int, default=20, help='noise seeds per case')
+    parser.add_argument('--first-seed', type=int, default=1)
+    parser.add_argument('--duration', type=float, default=None,
+                        help='simulated seconds per run (default: that of the scenario)')
+    parser.add_argument('--workers', type=int, default=2, help='parallel processes')
+    parser.add_argument('--params', type=Path, default=None,
+                        help='parameter file (default: the package config/p3at.yaml)')
+    parser.add_argument('--out', type=Path, default=Path('out/compare'))
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the four cases, print the table and write the figures and files into ``--out``."""
+    try:
+        comparison = run_comparison(
+            args.scenario, args.seeds, paths=[args.params] if args.params else None,
+            duration=args.duration, first_seed=args.first_seed, workers=args.workers)
+    except ConfigError as err:
+        print(f'error: {err}', file=sys.stderr)
+        return 2
+    write_comparison(comparison, args.out)
+    print(comparison.markdown())
+    print(f'\np3at compare: compare.json, compare.md and figures in {args.out}')
+    return 0

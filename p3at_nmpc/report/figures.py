@@ -1,0 +1,214 @@
+"""
+The figures of a run in the paper's spirit, and :func:`write_report`.
+
+- trajectory against the reference with the obstacles (r_o filled, r_o (1 + eps) dashed) and
+  the landmarks (Fig. 3); for a comparison, one such panel per case;
+- the controls v and w over time beside the reference's (Fig. 4);
+- the localisation errors in x, y and theta with their 3-sigma bands (Fig. 5);
+- the compute time per step on a log scale with the sample period as a line (Fig. 7).
+
+Figures are drawn on :class:`matplotlib.figure.Figure` objects with the Agg canvas, never
+through pyplot, so that nothing depends on a display or on global state.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from typing import Any, Mapping
+
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
+import numpy as np
+
+from ..config import SharedConfig
+from ..metrics import ALL_COLUMNS, compute_metrics, markdown_table, Metrics, World
+from ..simulation import SimResult
+
+__all__ = ['plot_trajectory', 'trajectory_figure', 'controls_figure', 'localisation_figure',
+           'compute_time_figure', 'comparison_figure', 'write_report', 'write_json', 'FIGURES']
+
+#: The files :func:`write_report` writes beside ``metrics.json`` and ``metrics.md``.
+FIGURES = ('trajectory.png', 'controls.png', 'localisation.png', 'compute_time.png')
+
+
+def _figure(width: float, height: float, rows: int = 1, cols: int = 1,
+            **kwargs: Any) -> tuple[Figure, Any]:
+    fig = Figure(figsize=(width, height), layout='constrained')
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(rows, cols, squeeze=False, **kwargs)
+
+
+def plot_trajectory(ax: Axes, run: SimResult, world: World, title: str = '',
+                    legend: bool = True) -> None:
+    """Draw the true and estimated paths, the reference, obstacles and landmarks on ``ax``."""
+    ax.plot(run.reference[:, 0], run.reference[:, 1], '--', color='0.45', lw=1.0,
+            label='reference')
+    if np.isfinite(run.x_hat).any():
+        ax.plot(run.x_hat[:, 0], run.x_hat[:, 1], ':', color='C1', lw=1.0, label='estimate')
+    ax.plot(run.x_true[:, 0], run.x_true[:, 1], color='C0', lw=1.2, label='true')
+    ax.plot(*run.x_true[0, :2], 'o', color='C0', ms=5, label='start')
+    for i, o in enumerate(world.obstacles):
+        ax.add_patch(Circle((o.x, o.y), o.radius, color='C3', alpha=0.5,
+                            label='obstacle $r_o$' if i == 0 else None))
+        ax.add_patch(Circle((o.x, o.y), o.inflated_radius, fill=False, ls='--', color='C3',
+                            label=r'$r_o (1 + \epsilon)$' if i == 0 else None))
+    if world.landmarks:
+        ax.plot(*np.array(world.landmarks).T, '^', color='C2', ms=7, label='landmarks')
+    ax.set_aspect('equal', adjustable='box')
+    ax.set_xlabel('x [m]')
+    ax.set_ylabel('y [m]')
+    ax.grid(True, alpha=0.3)
+    if title:
+        ax.set_title(title)
+    if legend:
+        ax.legend(loc='upper left', bbox_to_anchor=(1.02, 1.0), fontsize='small')
+
+
+def trajectory_figure(run: SimResult, world: World, title: str = '') -> Figure:
+    """Return the trajectory against the reference with obstacles and landmarks (Fig. 3)."""
+    fig, axes = _figure(8.0, 6.0)
+    plot_trajectory(axes[0, 0], run, world, title)
+    return fig
+
+
+def comparison_figure(runs: Mapping[str, SimResult], world: World, title: str = '') -> Figure:
+    """Return one trajectory panel per case, two panels a row (Fig. 3 (a)-(d))."""
+    cols = min(2, len(runs))
+    rows = math.ceil(len(runs) / cols)
+    fig, axes = _figure(5.0 * cols, 4.8 * rows + 0.6, rows, cols, sharex=True, sharey=True)
+    for ax, (label, run) in zip(axes.flat, runs.items()):
+        plot_trajectory(ax, run, world, label, legend=False)
+        ax.label_outer()
+    for ax in axes.flat[len(runs):]:
+        ax.set_visible(False)
+    fig.legend(*axes[0, 0].get_legend_handles_labels(), loc='outside lower center', ncols=4,
+               fontsize='small')
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def controls_figure(run: SimResult, title: str = '') -> Figure:
+    """Return the commanded v and w over time beside the reference's vr and wr (Fig. 4)."""
+    fig, axes = _figure(7.5, 5.0, 2, 1, sharex=True)
+    for column, (name, unit) in enumerate((('v', 'm/s'), (r'\omega', 'rad/s'))):
+        ax = axes[column, 0]
+        ax.plot(run.t, run.reference[:, 3 + column], '--', color='0.45', lw=1.0,
+                label=f'reference ${name}_r$')
+        ax.step(run.t, run.u[:, column], where='post', color='C0', lw=1.0,
+                label=f'command ${name}$')
+        ax.set_ylabel(f'${name}$ [{unit}]')
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc='upper right', fontsize='small')
+    axes[1, 0].set_xlabel('time [s]')
+    if title:
+        axes[0, 0].set_title(title)
+    return fig
+
+
+def localisation_figure(run: SimResult, title: str = '') -> Figure:
+    """Return the estimate's errors in x, y [mm] and theta [mrad] with 3-sigma bands (Fig. 5)."""
+    fig, axes = _figure(7.5, 6.5, 3, 1, sharex=True)
+    error = run.localisation_error() * 1e3
+    sigma = np.sqrt(np.clip(np.diagonal(run.P, axis1=1, axis2=2), 0.0, None)) * 1e3
+    for i, (ax, label) in enumerate(zip(axes[:, 0], ('x error [mm]', 'y error [mm]',
+                                                     r'$\theta$ error [mrad]'))):
+        ax.fill_between(run.t, -3.0 * sigma[:, i], 3.0 * sigma[:, i], color='C1', alpha=0.25,
+                        lw=0, label=r'$\pm 3\sigma$')
+        ax.plot(run.t, error[:, i], color='C0', lw=0.8, label='error')
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+        limit = _robust_limit(error[:, i], 3.0 * sigma[:, i])
+        if limit > 0.0:
+            ax.set_ylim(-limit, limit)
+    axes[0, 0].legend(loc='upper right', fontsize='small')
+    axes[-1, 0].set_xlabel('time [s]')
+    if title:
+        axes[0, 0].set_title(title)
+    return fig
+
+
+def _robust_limit(error: np.ndarray, band: np.ndarray) -> float:
+    """Return an axis limit that shows the errors, not the prior's wide band (0: automatic)."""
+    error, band = np.abs(error[np.isfinite(error)]), band[np.isfinite(band)]
+    if not error.size:
+        return 0.0
+    return 1.2 * max(float(np.percentile(error, 99)),
+                     float(np.percentile(band, 95)) if band.size else 0.0)
+
+
+def compute_time_figure(run: SimResult, title: str = '') -> Figure:
+    """Return the controller's and estimator's time per step, log scale, with dt (Fig. 7)."""
+    fig, axes = _figure(7.5, 4.0)
+    ax = axes[0, 0]
+    shown = False
+    for series, label, color in ((run.solve_time, 'controller', 'C0'),
+                                 (run.update_time, 'estimator', 'C2')):
+        have = np.isfinite(series) & (series > 0.0)
+        if not have.any():
+            continue
+        sparse = have.sum() < 0.5 * len(series)
+        ax.plot(run.t[have], 1e3 * series[have], '.' if sparse else '-', color=color, lw=0.8,
+                ms=3, label=f'{label} ({int(have.sum())} of {len(series)} steps)')
+        shown = True
+    if len(run.t) > 1:
+        dt = float(np.median(np.diff(run.t)))
+        ax.axhline(1e3 * dt, color='C3', ls='--', lw=1.0,
+                   label=f'sample period {1e3 * dt:g} ms')
+    if shown:
+        ax.set_yscale('log')
+    else:
+        ax.text(0.5, 0.5, 'no compute times recorded', transform=ax.transAxes, ha='center')
+    ax.set_xlabel('time [s]')
+    ax.set_ylabel('compute time per step [ms]')
+    ax.grid(True, which='both', alpha=0.3)
+    ax.legend(loc='upper right', fontsize='small')
+    if title:
+        ax.set_title(title)
+    return fig
+
+
+def write_report(run: SimResult, out_dir: str | os.PathLike[str], title: str,
+                 world: World | SharedConfig, *, transient: float = 10.0,
+                 reported: Mapping[str, Mapping[str, str]] | None = None) -> dict[str, Any]:
+    """
+    Write the figures of ``run``, ``metrics.json`` and ``metrics.md`` into ``out_dir``.
+
+    ``world`` may be given as the shared configuration that describes it.  ``reported`` (what
+    the nodes last said on ``/diagnostics``, from a bag) is written to ``diagnostics.json``
+    when given.  Returns the metrics as :meth:`Metrics.to_dict` does.
+    """
+    if isinstance(world, SharedConfig):
+        world = World.from_config(world)
+    os.makedirs(out_dir, exist_ok=True)
+    metrics = compute_metrics(run, world, transient=transient)
+    figures = (trajectory_figure(run, world, title), controls_figure(run, title),
+               localisation_figure(run, title), compute_time_figure(run, title))
+    for name, fig in zip(FIGURES, figures):
+        fig.savefig(os.path.join(out_dir, name), dpi=110)
+    values = metrics.to_dict()
+    write_json(os.path.join(out_dir, 'metrics.json'), values)
+    if reported is not None:
+        write_json(os.path.join(out_dir, 'diagnostics.json'), reported)
+    with open(os.path.join(out_dir, 'metrics.md'), 'w') as f:
+        f.write(_metrics_markdown(title, metrics, transient) + '\n')
+    return values
+
+
+def _metrics_markdown(title: str, metrics: Metrics, transient: float) -> str:
+    notes = (f'Errors over t >= {transient:g} s; compute time over {metrics.compute_samples} '
+             f'of {metrics.samples} steps.')
+    table = markdown_table({title: metrics}, columns=ALL_COLUMNS, transpose=True)
+    return f'# {title}\n\n{notes}\n\n{table}\n\n' + '\n'.join(
+        f'![{name[:-4]}]({name})' for name in FIGURES)
+
+
+def write_json(path: str | os.PathLike[str], value: Any) -> None:
+    """Write ``value`` as strict JSON (no NaN), indented, ending with a newline."""
+    with open(path, 'w') as f:
+        json.dump(value, f, indent=2, allow_nan=False)
+        f.write('\n')

@@ -1,0 +1,140 @@
+"""The comparison of cases over seeds, run with stand-in estimators and controllers.
+
+``TrueState`` stands in for both estimators; ``Feedforward`` for DFL and a slower feedforward
+for NMPC, so that two controllers give two different true paths from the same noise.  The
+real four cases run in ``test_compare_cases.py``.
+"""
+
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from p3at_nmpc.compare import (Case, node_values, PAPER_CASES, run_comparison, Scenario,
+                               SCENARIOS, write_comparison)
+from p3at_nmpc.config import ConfigError, from_values, SharedConfig
+from p3at_nmpc.metrics import ALL_COLUMNS
+from p3at_nmpc.nodes import default_params_file
+from p3at_nmpc.report.figures import FIGURES
+from p3at_nmpc.simulation import Feedforward, TrueState
+from p3at_nmpc.trajectory import make_trajectory
+
+DURATION = 14.0
+PNG = b'\x89PNG\r\n\x1a\n'
+TIMING = ('compute_mean_ms', 'compute_p99_ms', 'compute_max_ms', 'update_mean_ms',
+          'update_max_ms', 'deadline_misses')
+
+
+def untimed(metrics):
+    """Return the figures that do not depend on the machine's speed."""
+    return {k: v for k, v in metrics.to_dict().items() if k not in TIMING}
+
+
+class SlowFeedforward(Feedforward):
+    """Feedforward at 90 % of the reference controls: another controller."""
+
+    def compute(self, x_hat, t):
+        u, info = super().compute(x_hat, t)
+        return 0.9 * u, info
+
+
+def standin_builder(case, shared, values):
+    """Build stand-ins: the true state, and (slow) feedforward for nmpc."""
+    trajectory = make_trajectory(shared)
+    controller = SlowFeedforward(trajectory) if case.controller == 'nmpc' else \
+        Feedforward(trajectory)
+    return controller, TrueState
+
+
+def failing_builder(case, shared, values):
+    """Fail as a builder with a bad parameter would."""
+    raise ValueError('no such controller')
+
+
+@pytest.fixture(scope='module')
+def parallel():
+    stream = io.StringIO()
+    comparison = run_comparison('paper', 2, builder=standin_builder, duration=DURATION,
+                                workers=2, progress=stream)
+    return comparison, stream.getvalue()
+
+
+def test_table_has_one_row_per_case(parallel):
+    comparison, progress = parallel
+    table = comparison.markdown().splitlines()
+    assert table[0].startswith('### paper: ') and '2 seeds' in table[0]
+    assert table[2].startswith('| case | tracking RMS [m] |')
+    assert [row.split(' | ')[0] for row in table[4:]] == [f'| {c.label}' for c in PAPER_CASES]
+    assert progress.startswith('\rcompare paper [') and progress.endswith('\n')
+    assert '8/8 runs' in progress.splitlines()[-1]
+
+
+def test_seeds_are_paired_across_cases(parallel):
+    comparison, _ = parallel
+    m = comparison.metrics
+    assert comparison.seeds == (1, 2)
+    for a, b in (('EKF-DFL', 'MHE-DFL'), ('MHE-NMPC', 'EKF-NMPC')):
+        assert [r.path_rms_m for r in m[a]] == [r.path_rms_m for r in m[b]]
+        np.testing.assert_array_equal(comparison.runs[a].x_true, comparison.runs[b].x_true)
+    assert m['EKF-DFL'][0].path_rms_m != m['EKF-NMPC'][0].path_rms_m
+    assert m['EKF-DFL'][0].path_rms_m != m['EKF-DFL'][1].path_rms_m
+
+
+def test_parallel_equals_serial_and_json_has_intervals(parallel, tmp_path):
+    comparison, _ = parallel
+    cases = PAPER_CASES[:2]
+    serial = run_comparison('paper', 2, cases=cases, builder=standin_builder,
+                            duration=DURATION, workers=1, progress=None)
+    for case in cases:
+        assert [untimed(m) for m in serial.metrics[case.label]] == \
+            [untimed(m) for m in comparison.metrics[case.label]]
+    write_comparison(serial, tmp_path)
+    saved = json.loads((tmp_path / 'compare.json').read_text())
+    assert saved['scenario'] == 'paper' and saved['seeds'] == [1, 2]
+    assert [c['label'] for c in saved['cases']] == [c.label for c in cases]
+    first = saved['cases'][0]
+    assert set(first['summary']) == set(ALL_COLUMNS) and len(first['runs']) == 2
+    values = [r['path_rms_m'] for r in first['runs']]
+    summary = first['summary']['path_rms_m']
+    assert summary['mean'] == pytest.approx(np.mean(values)) and summary['n'] == 2
+    half = stats.t.ppf(0.975, 1) * np.std(values, ddof=1) / math.sqrt(2)
+    assert summary['half_width'] == pytest.approx(half)
+    assert summary['low'] == pytest.approx(summary['mean'] - half)
+    assert '± ' in (tmp_path / 'compare.md').read_text()
+    assert (tmp_path / 'trajectories.png').read_bytes().startswith(PNG)
+    for case in cases:
+        for name in FIGURES:
+            assert (tmp_path / 'cases' / case.label / name).read_bytes().startswith(PNG)
+
+
+def test_free_space_scenario_has_no_obstacle():
+    path = default_params_file()
+    values = node_values(SCENARIOS['free_space'], [path], ['p3at_plant'], 5)['p3at_plant']
+    shared = from_values(SharedConfig, values)
+    assert shared.obstacles_x == () and shared.seed == 5
+    comparison = run_comparison('free_space', 2, cases=[Case('ff', 'ekf', 'dfl')],
+                                builder=standin_builder, duration=DURATION, workers=1,
+                                progress=None)
+    assert comparison.world.obstacles == ()
+    summary = comparison.to_dict()['cases'][0]['summary']['min_clearance_m']
+    assert summary['mean'] is None  # inf: no obstacle, written as null
+
+
+def test_bad_scenarios_and_builders_fail_loudly():
+    with pytest.raises(ConfigError, match="unknown scenario 'nope'"):
+        run_comparison('nope', 1, builder=standin_builder, progress=None)
+    typo = Scenario('typo', 'a misspelt parameter', {'nmpc_controller': {'horizon': 1.0}})
+    with pytest.raises(ConfigError, match="nmpc_controller has no parameter 'horizon'"):
+        run_comparison(typo, 1, builder=standin_builder, progress=None, workers=1)
+    local = Scenario('local', 'a plant parameter as shared', {'/**': {'rate': 50.0}})
+    with pytest.raises(ConfigError, match="/\\*\\* has no parameter 'rate'"):
+        node_values(local, [default_params_file()], ['p3at_plant'], 1)
+    short = node_values(SCENARIOS['paper_short_horizon'], [default_params_file()],
+                        ['nmpc_controller'], 1)['nmpc_controller']
+    assert (short['horizon_steps'], short['horizon_dt'], short['dt']) == (10, 0.1, 0.1)
+    with pytest.raises(ValueError, match='no such controller') as err:
+        run_comparison('paper', 1, builder=failing_builder, duration=1.0, progress=None)
+    assert any('seed 1' in note for note in err.value.__notes__)
