@@ -79,3 +79,30 @@
     # clock (the other nodes then need use_sim_time: true). Default: real time.
     clock.publish: false
     clock.real_time_factor: 1.0
+
+/**/ekf_estimator:
+  ros__parameters:
+    # Floor of the motion-noise variances (14): P vanishes with the command; the floor keeps
+    # the covariance of a standing robot definite [(m/s)^2, (rad/s)^2].
+    control_variance_floor: 1.0e-8
+    # How long a heading waits for the landmarks of its stamp, and vice versa [s]; 0 fuses
+    # each message at once. The plant publishes both with one stamp per sample.
+    pair_timeout: 0.05
+    # A cmd_vel older than this counts as a stop, as the plant's watchdog does [s].
+    cmd_vel_timeout: 0.5
+
+/**/mhe_estimator:
+  ros__parameters:
+    # Estimation window T_E [s] (Table I: 1.0): N = T_E / dt intervals.
+    window: 1.0
+    # rti: one Gauss-Newton QP per sample (real-time iteration); ipopt | fatrop: every
+    # window solved to convergence (a reference, slower).
+    solver: rti
+    # The real controls are bounded to u_cmd +- c sigma(14), the noise's reach (not the
+    # command bounds (15), which the noisy real controls may exceed): c.
+    control_bound_sigmas: 5.0
+    # Floor of the motion-noise variances (14), keeps P^-1 in the cost (20) finite.
+    control_variance_floor: 1.0e-8
+    # As for the EKF.
+    pair_timeout: 0.05
+    cmd_vel_timeout: 0.5

@@ -17,7 +17,7 @@ from .launcher import EXECUTABLES
 from .yaml_config import parse_assignment
 
 __all__ = ['NODE_NAMES', 'NODE_SECTIONS', 'node_specs', 'route_overrides',
-           'default_params_file']
+           'default_params_file', 'parameter_tables']
 
 #: Executable -> node name (DESIGN section 3).
 NODE_NAMES = {exe: node for exe, (_, node) in EXECUTABLES.items()}
@@ -26,8 +26,10 @@ NODE_NAMES = {exe: node for exe, (_, node) in EXECUTABLES.items()}
 NODE_SECTIONS = {
     'p3at_plant': ('p3at_nmpc.config:SharedConfig', 'p3at_nmpc.plant:PlantConfig',
                    'p3at_nmpc.plant:ClockConfig'),
-    'ekf_estimator': ('p3at_nmpc.config:SharedConfig', 'p3at_nmpc.estimation.ekf:EkfConfig'),
-    'mhe_estimator': ('p3at_nmpc.config:SharedConfig', 'p3at_nmpc.estimation.mhe:MheConfig'),
+    'ekf_estimator': ('p3at_nmpc.config:SharedConfig', 'p3at_nmpc.estimation.ekf:EkfConfig',
+                      'p3at_nmpc.estimation.common:EstimatorNodeConfig'),
+    'mhe_estimator': ('p3at_nmpc.config:SharedConfig', 'p3at_nmpc.estimation.mhe:MheConfig',
+                      'p3at_nmpc.estimation.common:EstimatorNodeConfig'),
     'nmpc_controller': ('p3at_nmpc.config:SharedConfig', 'p3at_nmpc.control.nmpc:NmpcConfig'),
     'dfl_controller': ('p3at_nmpc.config:SharedConfig', 'p3at_nmpc.control.dfl:DflConfig'),
     'p3at_recorder': ('p3at_nmpc.config:SharedConfig', 'p3at_nmpc.bag.recording:RecorderConfig'),
@@ -82,3 +84,31 @@ def default_params_file() -> Path:
         return source
     from ament_index_python.packages import get_package_share_directory
     return Path(get_package_share_directory('p3at_nmpc')) / 'config' / 'p3at.yaml'
+
+
+def parameter_tables() -> str:
+    """Return the Markdown tables of every node's parameters (README's reference section)."""
+    sections: dict[str, list[str]] = {}
+    for node_name, paths in NODE_SECTIONS.items():
+        for path in paths:
+            sections.setdefault(path, []).append(node_name)
+    lines = []
+    for path, nodes in sections.items():
+        cls = _load(path)
+        who = 'every node' if len(nodes) > 1 else f'`{nodes[0]}`'
+        lines += [f'#### `{cls.__name__}` ({who})', '',
+                  '| parameter | default | allowed | meaning |', '|---|---|---|---|']
+        for spec in param_specs(cls):
+            default = spec.default if spec.default != () else '[]'
+            if isinstance(default, tuple):
+                default = '[' + ', '.join(f'{v:g}' if isinstance(v, float) else str(v)
+                                          for v in default) + ']'
+            fixed = '' if spec.runtime else ' (fixed while running)'
+            lines.append(f'| `{spec.ros_name}` | `{default}` | {spec.range_text()}{fixed} | '
+                         f'{spec.description} |')
+        lines.append('')
+    return '\n'.join(lines)
+
+
+if __name__ == '__main__':
+    print(parameter_tables())

@@ -1,0 +1,31 @@
+"""
+``mhe_node`` (node ``mhe_estimator``): MHE localisation over ROS (DESIGN sections 3-4).
+
+Topics, pairing and timing are those of :mod:`p3at_nmpc.ros.estimator_node`; the estimator
+is :class:`p3at_nmpc.estimation.mhe.Mhe` (real-time iteration, or `solver: ipopt | fatrop`).
+"""
+
+from __future__ import annotations
+
+from .estimator_node import EstimatorNode
+from .node_base import run_node
+from ..estimation.mhe import Mhe, MheConfig
+
+__all__ = ['MheNode', 'main']
+
+
+class MheNode(EstimatorNode):
+    """The MHE behind ``cmd_vel``, ``sensors/*`` and ``odometry/filtered``."""
+
+    def __init__(self) -> None:
+        """Build the MHE from the parameters."""
+        super().__init__('mhe_estimator', MheConfig, Mhe)
+
+
+def main(args: list[str] | None = None) -> None:
+    """Console script ``mhe_node``."""
+    run_node(MheNode, args)
+
+
+if __name__ == '__main__':
+    main()
