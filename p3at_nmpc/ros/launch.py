@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 from datetime import datetime, timezone
-import json
 from pathlib import Path
 import sys
 import time
@@ -83,7 +82,7 @@ class _Monitor:
 def _progress(monitor: _Monitor, elapsed: float, duration: float, controller: str) -> str:
     plant = monitor.latest.get('p3at_plant', {})
     ctrl = monitor.latest.get(controller, {})
-    return (f'\r  t = {elapsed:5.1f} / {duration:.0f} s   robot at ({plant.get("x", "?")}, '
+    return (f'  t = {elapsed:5.1f} / {duration:.0f} s   robot at ({plant.get("x", "?")}, '
             f'{plant.get("y", "?")})   {controller} {ctrl.get("status", "?")}, '
             f'{ctrl.get("solve_time_ms", "?")} ms   collisions {plant.get("collisions", "?")}  ')
 
@@ -164,26 +163,39 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_for(duration: float, monitor: _Monitor, group: NodeGroup, controller: str) -> int:
+    """Run until ``duration`` passes, a node dies or Ctrl-C; show progress as it goes."""
     start = time.monotonic()
+    tty = sys.stdout.isatty()
+    shown = -10.0
     try:
         while (elapsed := time.monotonic() - start) < duration:
             monitor.spin(0.5)
-            sys.stdout.write(_progress(monitor, elapsed, duration, controller))
-            sys.stdout.flush()
+            if tty or elapsed - shown >= 10.0:
+                shown = elapsed
+                line = _progress(monitor, elapsed, duration, controller)
+                sys.stdout.write('\r' + line if tty else line + '\n')
+                sys.stdout.flush()
             if group.failed():
                 names = ', '.join(n.name for n in group.failed())
                 print(f'\nerror: {names} stopped during the run', file=sys.stderr)
                 return 1
     except KeyboardInterrupt:
         print('\n  interrupted: stopping')
-    print()
+    if tty:
+        print()
     return 0
 
 
 def _report(bag_dir: Path, out: Path, args: argparse.Namespace) -> int:
-    from ..report.command import report  # matplotlib only when a report is asked for
-    metrics = report(bag_dir, out, title=f'{args.estimator.upper()}-{args.controller.upper()}',
-                     namespace=args.namespace)
+    from ..report import report_bag  # matplotlib only when a report is asked for
+    metrics = report_bag(bag_dir, out, namespace=args.namespace,
+                         title=f'{args.estimator.upper()}-{args.controller.upper()} over DDS')
     print(f'  figures and metrics: {out}')
-    print(json.dumps(metrics, indent=2))
+    headline = ('tracking_rms_m', 'path_rms_m', 'free_space_rms_m', 'localisation_position_mm',
+                'localisation_theta_mrad', 'nees_mean', 'min_clearance_m', 'collisions',
+                'compute_mean_ms', 'compute_p99_ms', 'compute_max_ms', 'deadline_misses',
+                'stalled')
+    for key in headline:
+        if key in metrics:
+            print(f'    {key:26s} {metrics[key]}')
     return 0
