@@ -106,3 +106,68 @@
     # As for the EKF.
     pair_timeout: 0.05
     cmd_vel_timeout: 0.5
+
+/**/nmpc_controller:
+  ros__parameters:
+    # No odometry yet, or none for this long: command zero velocity [s]. The trajectory
+    # clock starts when the first valid odometry arrives.
+    odom_timeout: 0.5
+    # Prediction horizon T_H = horizon_steps * horizon_dt: the paper's real robot used
+    # N = 20 intervals of 0.25 s (5 s). The shooting grid is independent of the control
+    # period dt; the warm start is shifted by interpolation.
+    horizon_steps: 20
+    horizon_dt: 0.25
+    # RK4 steps per shooting interval.
+    integrator_steps: 2
+    # M of (23) on the error state [xe, ye, te] (paper: diag(10, 10, 0.01)).
+    state_weight: [10.0, 10.0, 0.01]
+    # L of (23) on the error controls [u1e, u2e] (paper: diag(10, 10)).
+    control_weight: [10.0, 10.0]
+    # W of (23) on each obstacle's slack S_i of (19): high, so that S_i = 0 whenever
+    # avoidance is feasible (paper: 200000).
+    slack_weight: 200000.0
+    # Obstacle slots of the compiled problem: up to this many obstacles without rebuilding.
+    max_obstacles: 4
+    # rti: one Gauss-Newton real-time iteration per sample (condensed QP, DAQP);
+    # ipopt | fatrop: every sample solved to convergence (a reference, slower).
+    solver: rti
+    # Compile the RTI to C once (cached in ~/.cache/p3at_nmpc); false: the CasADi VM.
+    codegen: true
+    # After a failed solve, follow the shifted previous plan for at most this many samples,
+    # then command zero velocity.
+    max_fallback_steps: 5
+    # Commit the warm start to one side of an obstacle on the path when the prediction comes
+    # within this margin beyond r_o (1 + eps) [m]; 0 turns it off. Keeps short horizons
+    # from stalling in front of an obstacle.
+    commit_margin: 0.2
+
+/**/dfl_controller:
+  ros__parameters:
+    # As for the NMPC [s].
+    odom_timeout: 0.5
+    # Proportional and derivative gains of (24) (paper: 1.5 and 0.7).
+    kp: 1.5
+    kd: 0.7
+    # Lower bound on xi = v [m/s]: the guard for w = (...) / xi in (24).
+    xi_min: 0.05
+    # Fig. 2 detour: follow the circle of radius r_o + d1 while the reference is within
+    # r_o + d1 + d2 of the obstacle [m].
+    detour_d1: 0.2
+    detour_d2: 0.5
+
+/**/p3at_recorder:
+  ros__parameters:
+    # Topics to record (relative names resolve in the recorder's namespace); empty: every
+    # discovered topic that topic_regex selects and exclude_regex does not.
+    topics: []
+    # Also record topics whose absolute name matches this Python regular expression
+    # (re.search); empty: all topics when 'topics' is empty.
+    topic_regex: ''
+    # Never record a topic this expression matches, unless it is listed in 'topics'.
+    exclude_regex: /rosout|/parameter_events
+    # Period of looking for new topics and publishers [s].
+    discovery_period: 0.5
+    # Period of writing received messages to disk [s]: a killed recorder loses at most the
+    # messages of the last period (recover the rest with p3at bag-repair DIR).
+    flush_period: 0.25
+    # The bag directory ('output') is set per run: p3at launch --out, or -p output:=DIR.

@@ -83,6 +83,8 @@ SCENARIOS = {s.name: s for s in (
     Scenario('paper_short_horizon',
              "the paper's simulation settings: T_H = 1 s (N = 10 of 0.1 s) at dt = 0.1 s",
              {'/**': {'dt': 0.1}, 'nmpc_controller': {'horizon_steps': 10, 'horizon_dt': 0.1}}),
+    Scenario('real_robot', "the paper's real-robot sample time: sensors and control at "
+             'dt = 0.25 s (the NMPC grid is 0.25 s already)', {'/**': {'dt': 0.25}}),
     Scenario('free_space', 'config/p3at.yaml without the obstacle', {'/**': _NO_OBSTACLE}),
 )}
 

@@ -35,14 +35,21 @@ def test_every_declared_parameter_is_documented_in_the_shipped_yaml():
             if node == 'p3at_recorder' and name == 'output':
                 continue  # a per-run value: p3at launch and users set it
             assert name in present, f'{node}: {name} is missing from config/p3at.yaml'
-    # robot_localization's ekf.yaml is the model: a comment above every parameter.
+    # robot_localization's ekf.yaml is the model: every parameter, or a group of parameter
+    # lines, sits under a comment.
     lines = text.splitlines()
-    for i, line in enumerate(lines):
+
+    def is_parameter(line: str) -> bool:
         stripped = line.strip()
-        if ':' in stripped and not stripped.startswith('#') and not stripped.endswith(':'):
-            above = lines[i - 1].strip()
-            assert above.startswith('#') or lines[i - 2].strip().startswith('#') or \
-                not above, f'config line {i + 1} ({stripped}) has no comment above it'
+        return bool(stripped) and not stripped.startswith('#') and not stripped.endswith(':')
+    for i, line in enumerate(lines):
+        if not is_parameter(line):
+            continue
+        j = i - 1
+        while j >= 0 and is_parameter(lines[j]):
+            j -= 1
+        assert j >= 0 and lines[j].strip().startswith('#'), \
+            f'config line {i + 1} ({line.strip()}) has no comment above it'
 
 
 def test_readme_holds_the_current_parameter_tables():

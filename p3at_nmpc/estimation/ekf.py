@@ -8,7 +8,7 @@ correction fuses the heading and the range and bearing of any subset of landmark
 angle innovations wrapped, in Joseph form (:mod:`p3at_nmpc.estimation.kalman`).
 
 Predict and correct are one CasADi Function each, evaluated in place on numpy buffers
-(:mod:`p3at_nmpc.estimation.fastcall`): a few microseconds per step.
+(:mod:`p3at_nmpc.fastcall`): a few microseconds per step.
 
 Time: the estimate refers to :attr:`Ekf.t` (``t0`` at start, advanced by :meth:`predict`).
 A measurement of that time is fused; a later one is first predicted to, holding the last
@@ -25,7 +25,7 @@ import numpy as np
 
 from .common import (checked_command, EstimatorStats, initial_state, pack_measurement,
                      stamp_tolerance)
-from .fastcall import BufferedFunction, FUNCTION_OPTIONS
+from ..fastcall import BufferedFunction, FUNCTION_OPTIONS
 from .kalman import measurement_update, time_update
 from .models import (control_variances, dynamics_function, EstimationModel, landmark_positions,
                      measurement_function, measurement_variances, N_NOISE, noise_parameters,

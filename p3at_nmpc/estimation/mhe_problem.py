@@ -42,7 +42,7 @@ from typing import NamedTuple
 
 import casadi as ca
 
-from .fastcall import FUNCTION_OPTIONS
+from ..fastcall import FUNCTION_OPTIONS
 from .kalman import information_update, innovations, time_update
 from .models import (control_variances, dynamics_function, EstimationModel,
                      measurement_function, measurement_variances, N_NOISE)

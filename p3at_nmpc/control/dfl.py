@@ -1,0 +1,173 @@
+"""
+Dynamic feedback linearisation (24) with the obstacle detour of Fig. 2 (section IV.B).
+
+The law (24) on the reference position ``(xr, yr)`` and its derivatives::
+
+    nu1 = xr'' + kp (xr - x) + kd (xr' - x'),   nu2 = yr'' + kp (yr - y) + kd (yr' - y')
+    xi' = nu1 cos(theta) + nu2 sin(theta),      v = xi,
+    w = (nu2 cos(theta) - nu1 sin(theta)) / xi
+
+with the robot's velocity ``(x', y') = xi (cos theta, sin theta)`` and the compensator state
+``xi`` started at the reference speed ``vr`` of the first sample (``xi(0) = vr(0)``).  The
+compensator is integrated with the time that really passed between samples (explicit Euler,
+``xi'`` held over the sample).  Guard and bounds: ``xi`` is kept in
+``[max(v_min, xi_min), v_max]`` (which also stops it winding up against the bound), so the
+division never comes near zero and ``v`` meets (15); ``w`` is clipped to ``+-w_max``.  The
+law drives forward only, as the paper's bounds ``0 <= v`` do.  A pose or time that is not
+finite or out of range (:func:`.guards.valid_input`) gets zero velocity and the status
+``invalid_input``.
+
+Near an obstacle the reference is replaced by the detour of Fig. 2
+(:class:`p3at_nmpc.obstacles.Detour`): from the moment the nominal reference enters the
+circle of radius ``r_o + d1 + d2`` until it leaves it, the law tracks a path that goes in to
+the circle of radius ``r_o + d1``, round it and back out, in the nominal's time.  One detour
+is followed at a time.  ``ControlInfo.reference`` stays the nominal reference (DESIGN
+section 4); ``active_detour`` says when the detour is tracked.  With the paper's gains the
+loop is lightly damped (damping ratio kd / (2 sqrt(kp)) = 0.29), so the robot overshoots the
+detour circle inwards by some centimetres (``test_dfl.py`` states the bound).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+import time
+from typing import Sequence
+
+import numpy as np
+
+from .guards import valid_input
+from .loop_config import LoopConfig
+from ..config import param, SharedConfig
+from ..interfaces import ControlInfo
+from ..obstacles import Detour, Obstacle, obstacles_from_config, plan_detour
+from ..trajectory import make_trajectory, Trajectory
+
+__all__ = ['DflConfig', 'DflController']
+
+
+@dataclass(frozen=True)
+class DflConfig(LoopConfig):
+    """Parameters of the DFL law (24) and of the detour of Fig. 2."""
+
+    kp: float = param(1.5, 'proportional gain kp1 = kp2 of (24)', lo=0.0, lo_open=True,
+                      hi=1000.0)
+    kd: float = param(0.7, 'derivative gain kd1 = kd2 of (24)', lo=0.0, hi=1000.0)
+    xi_min: float = param(0.05, 'guard: the compensator state xi (= v) stays above this, '
+                          'since w divides by it [m/s]', lo=0.0, lo_open=True, hi=1.0)
+    detour_d1: float = param(0.2, 'd1 of Fig. 2: the detour circle lies this far outside '
+                             'the obstacle surface [m]', lo=0.0, hi=100.0)
+    detour_d2: float = param(0.5, 'd2 of Fig. 2: the detour starts where the reference '
+                             'comes within r_o + d1 + d2 of the centre [m]', lo=0.0,
+                             lo_open=True, hi=100.0)
+
+
+class DflController:
+    """The DFL law (24) with the Fig. 2 detour: ``compute(x_hat, t) -> (u, info)``."""
+
+    def __init__(self, config: DflConfig, trajectory: Trajectory,
+                 obstacles: Sequence[Obstacle] = (),
+                 limits: tuple[float, float, float] = (0.0, 2.0, 2.0)) -> None:
+        """Track ``trajectory`` round ``obstacles`` within ``limits`` (v_min, v_max, w_max)."""
+        self.config = config
+        self.trajectory = trajectory
+        self.limits = tuple(float(v) for v in limits)
+        self.obstacles: tuple[Obstacle, ...] = tuple(obstacles)
+        self.reset()
+
+    @classmethod
+    def from_shared(cls, config: DflConfig, shared: SharedConfig) -> 'DflController':
+        """Build from the shared configuration: its trajectory, obstacles and limits."""
+        return cls(config, make_trajectory(shared), obstacles_from_config(shared),
+                   (shared.v_min, shared.v_max, shared.w_max))
+
+    def reset(self) -> None:
+        """Restart: ``xi`` is set from the reference speed at the next sample."""
+        self._xi: float | None = None
+        self._xi_dot = 0.0
+        self._t: float | None = None
+        self.detour: Detour | None = None
+        self._clear: set[int] = set()  # obstacles whose zone the reference passes safely
+
+    def update_config(self, config: DflConfig) -> None:
+        """Apply a runtime change of the gains, the guard or the detour sizes."""
+        if (config.detour_d1, config.detour_d2) != (self.config.detour_d1,
+                                                    self.config.detour_d2):
+            self.detour = None
+            self._clear = set()
+        self.config = config
+
+    def summary(self) -> str:
+        """One line for the log: gains and detour sizes."""
+        c = self.config
+        return (f'DFL kp = {c.kp:g}, kd = {c.kd:g}, detour d1 = {c.detour_d1:g} m, '
+                f'd2 = {c.detour_d2:g} m, {len(self.obstacles)} obstacles')
+
+    def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
+        """Replace the obstacles; a detour in progress is dropped."""
+        self.obstacles = tuple(obstacles)
+        self.detour = None
+        self._clear = set()
+
+    def compute(self, x_hat: np.ndarray, t: float) -> tuple[np.ndarray, ControlInfo]:
+        """Return the command ``[v, w]`` for pose ``x_hat`` at trajectory time ``t`` [s]."""
+        start = time.perf_counter()
+        x_hat = np.asarray(x_hat, dtype=float).reshape(-1)
+        if not valid_input(x_hat, t):
+            info = ControlInfo(status='invalid_input')
+            info.solve_time = time.perf_counter() - start
+            return np.zeros(2), info
+        ref = self.trajectory(t)
+        reference = np.array([ref.x, ref.y, ref.theta, ref.v, ref.w], dtype=float)
+        position, velocity, acceleration = self._target(t, ref)
+        v_min, v_max, w_max = self.limits
+        lo = max(v_min, self.config.xi_min)
+        if self._xi is None:
+            self._xi = float(ref.v)
+        elif self._t is not None and t > self._t:
+            self._xi += (t - self._t) * self._xi_dot
+        self._xi = min(max(self._xi, lo), v_max)
+        self._t = t
+        x, y, theta = x_hat
+        c, s = np.cos(theta), np.sin(theta)
+        kp, kd = self.config.kp, self.config.kd
+        nu1 = acceleration[0] + kp * (position[0] - x) + kd * (velocity[0] - self._xi * c)
+        nu2 = acceleration[1] + kp * (position[1] - y) + kd * (velocity[1] - self._xi * s)
+        xi_dot = nu1 * c + nu2 * s
+        w = (nu2 * c - nu1 * s) / self._xi
+        status = 'ok'
+        if math.isfinite(xi_dot) and math.isfinite(w):
+            self._xi_dot = xi_dot
+            u = np.array([self._xi, min(max(w, -w_max), w_max)])
+        else:  # cannot happen for poses within range; never pass a NaN on
+            self._xi_dot = 0.0
+            status, u = 'nonfinite', np.zeros(2)
+        info = ControlInfo(status=status, reference=reference,
+                           active_detour=self.detour is not None)
+        info.solve_time = time.perf_counter() - start
+        return u, info
+
+    def _target(self, t: float, ref) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return the point (24) tracks at ``t``: the detour's while one is on, or the nominal."""
+        if self.detour is not None and t > self.detour.t2:
+            self.detour = None
+        if self.detour is None:
+            here = np.array([float(ref.x), float(ref.y)])
+            d1, d2 = self.config.detour_d1, self.config.detour_d2
+            for j, obstacle in enumerate(self.obstacles):
+                if np.hypot(*(here - obstacle.center)) >= obstacle.radius + d1 + d2:
+                    self._clear.discard(j)
+                elif j not in self._clear:
+                    self.detour = plan_detour(self._positions, obstacle, t, d1, d2)
+                    if self.detour is not None:
+                        break
+                    self._clear.add(j)
+        if self.detour is not None:
+            return self.detour.point(t)
+        return (np.array([ref.x, ref.y], dtype=float), np.array([ref.dx, ref.dy], dtype=float),
+                np.array([ref.ddx, ref.ddy], dtype=float))
+
+    def _positions(self, times: np.ndarray) -> np.ndarray:
+        """Nominal reference positions (K, 2) at ``times``."""
+        r = self.trajectory(times)
+        return np.stack([r.x, r.y], axis=-1)

@@ -1,0 +1,99 @@
+"""The paper's four cases with the real estimators and controllers, built by the factory.
+
+Two seeds of 60 s (two passes of the obstacle) per case, through :mod:`p3at_nmpc.factory`.
+The thresholds are the product's promises (``notes/paper-reference.md``): no case stalls or
+collides, localisation stays at millimetres with a consistent covariance, and the paper's two
+claims hold where they hold: NMPC follows the path better than DFL over a lap with the
+obstacle (at dt = 0.1 s, and in free space too at the real robot's dt = 0.25 s; in free space
+at dt = 0.1 s the two are within a few millimetres, DFL slightly ahead), and MHE localises
+as well as EKF.
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from p3at_nmpc import cli
+from p3at_nmpc.compare import PAPER_CASES, run_comparison, write_comparison
+from p3at_nmpc.report.figures import FIGURES
+
+SEEDS = 2
+DURATION = 60.0
+PNG = b'\x89PNG\r\n\x1a\n'
+
+
+@pytest.fixture(scope='module')
+def paper():
+    return run_comparison('paper', SEEDS, duration=DURATION, workers=2, progress=None)
+
+
+@pytest.mark.slow
+def test_no_case_stalls_or_collides(paper, tmp_path):
+    for case in PAPER_CASES:
+        for seed, m in zip(paper.seeds, paper.metrics[case.label]):
+            where = f'{case.label}, seed {seed}'
+            assert not m.stalled, where
+            assert m.collisions == 0 and m.min_clearance_m > 0.0, where
+            assert m.path_rms_m < 0.2 and m.tracking_rms_m < 0.3, where
+            assert m.compute_samples == m.samples, where
+    write_comparison(paper, tmp_path)
+    assert (tmp_path / 'trajectories.png').read_bytes().startswith(PNG)
+    for case in PAPER_CASES:
+        for name in FIGURES:
+            assert (tmp_path / 'cases' / case.label / name).read_bytes().startswith(PNG)
+
+
+@pytest.mark.slow
+def test_localisation_is_millimetres_and_consistent(paper):
+    for case in PAPER_CASES:
+        for m in paper.metrics[case.label]:
+            assert m.localisation_position_mm < 10.0, case.label
+            assert m.localisation_theta_mrad < 2.0, case.label
+            assert 1.5 < m.nees_mean < 6.0, case.label
+
+
+@pytest.mark.slow
+def test_seeds_pair_the_noise_across_estimators(paper):
+    for a, b in (('EKF-DFL', 'MHE-DFL'), ('EKF-NMPC', 'MHE-NMPC')):
+        gap = np.abs(paper.runs[a].x_true[:, :2] - paper.runs[b].x_true[:, :2]).max()
+        assert gap < 0.05, (a, b)
+
+
+@pytest.mark.slow
+def test_paper_claims(paper):
+    s = paper.summaries()
+    for estimator in ('EKF', 'MHE'):
+        nmpc, dfl = s[f'{estimator}-NMPC'], s[f'{estimator}-DFL']
+        assert nmpc['path_rms_m'].mean < 0.9 * dfl['path_rms_m'].mean, estimator
+    for controller in ('NMPC', 'DFL'):
+        ekf, mhe = s[f'EKF-{controller}'], s[f'MHE-{controller}']
+        assert mhe['localisation_position_mm'].mean < 1.1 * ekf['localisation_position_mm'].mean
+        assert mhe['localisation_theta_mrad'].mean < 1.1 * ekf['localisation_theta_mrad'].mean
+
+
+@pytest.mark.slow
+def test_nmpc_beats_dfl_in_free_space_at_the_real_robot_sample_time():
+    cases = [c for c in PAPER_CASES if c.estimator == 'ekf']
+    s = run_comparison('real_robot', SEEDS, cases=cases, duration=DURATION, workers=2,
+                       progress=None).summaries()
+    assert s['EKF-NMPC']['free_space_rms_m'].mean < 0.8 * s['EKF-DFL']['free_space_rms_m'].mean
+
+
+@pytest.mark.slow
+def test_short_horizon_nmpc_passes_the_obstacle():
+    cases = [c for c in PAPER_CASES if c.controller == 'nmpc']
+    short = run_comparison('paper_short_horizon', SEEDS, cases=cases, duration=DURATION,
+                           workers=2, progress=None)
+    for case in cases:
+        for m in short.metrics[case.label]:
+            assert not m.stalled and m.collisions == 0, case.label
+
+
+@pytest.mark.slow
+def test_cli_compare(tmp_path, capsys):
+    assert cli.main(['compare', '--scenario', 'free_space', '--seeds', '1', '--duration', '15',
+                     '--out', str(tmp_path)]) == 0
+    assert '| EKF-NMPC |' in capsys.readouterr().out
+    saved = json.loads((tmp_path / 'compare.json').read_text())
+    assert saved['scenario'] == 'free_space' and len(saved['cases']) == 4
