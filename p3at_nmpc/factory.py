@@ -1,4 +1,5 @@
-"""Build an estimator or a controller by name from ROS-named parameter values (no rclpy).
+"""
+Build an estimator or a controller by name from ROS-named parameter values (no rclpy).
 
 ``p3at sim`` and ``p3at compare`` use this to build exactly what ``ekf_node``, ``mhe_node``,
 ``nmpc_node`` and ``dfl_node`` build from the same YAML.

@@ -8,6 +8,7 @@ same YAML sections the nodes would read.
 
 from __future__ import annotations
 
+import argparse
 import importlib
 from pathlib import Path
 from typing import Any, Iterable, Sequence
@@ -17,7 +18,7 @@ from .launcher import EXECUTABLES
 from .yaml_config import parse_assignment
 
 __all__ = ['NODE_NAMES', 'NODE_SECTIONS', 'node_specs', 'route_overrides',
-           'default_params_file', 'parameter_tables']
+           'default_params_file', 'parameter_tables', 'add_system_arguments']
 
 #: Executable -> node name (DESIGN section 3).
 NODE_NAMES = {exe: node for exe, (_, node) in EXECUTABLES.items()}
@@ -75,6 +76,17 @@ def route_overrides(assignments: Iterable[str], node_names: Sequence[str]
             routed[n][name] = validate_value(schemas[n][name], value) \
                 if name in schemas[n] else value
     return routed
+
+
+def add_system_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the options that ``p3at launch`` and ``p3at sim`` share: what runs, with what."""
+    parser.add_argument('--estimator', choices=('ekf', 'mhe'), default='mhe')
+    parser.add_argument('--controller', choices=('nmpc', 'dfl'), default='nmpc')
+    parser.add_argument('--params', type=Path, default=None,
+                        help='parameter file (default: the package config/p3at.yaml)')
+    parser.add_argument('--set', dest='overrides', action='append', default=[],
+                        metavar='[NODE:]NAME=VALUE',
+                        help='override a parameter in every node that has it, or in NODE only')
 
 
 def default_params_file() -> Path:

@@ -9,7 +9,7 @@ import sys
 
 from .config import ConfigError, from_values, SharedConfig
 from .factory import make_controller, make_estimator
-from .nodes import default_params_file, route_overrides
+from .nodes import add_system_arguments, default_params_file, route_overrides
 from .plant import PlantConfig
 from .simulation import Simulation
 from .yaml_config import load_parameters
@@ -18,13 +18,8 @@ __all__ = ['add_arguments', 'run', 'simulate']
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Return the options of ``p3at sim`` (DESIGN section 3)."""
-    parser.add_argument('--estimator', choices=('ekf', 'mhe'), default='mhe')
-    parser.add_argument('--controller', choices=('nmpc', 'dfl'), default='nmpc')
-    parser.add_argument('--params', type=Path, default=None,
-                        help='parameter file (default: the package config/p3at.yaml)')
-    parser.add_argument('--set', dest='overrides', action='append', default=[],
-                        metavar='[NODE:]NAME=VALUE', help='override a parameter')
+    """Add the options of ``p3at sim`` (DESIGN section 3)."""
+    add_system_arguments(parser)
     parser.add_argument('--seed', type=int, default=None, help='plant noise seed')
     parser.add_argument('--duration', type=float, default=60.0, help='simulated seconds')
     parser.add_argument('--out', type=Path, default=Path('out/sim'))

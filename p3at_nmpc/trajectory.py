@@ -77,15 +77,19 @@ class Trajectory:
         return self(np.linspace(0.0, span, samples)).pose()
 
 
-class Circle(Trajectory):
-    """``xr = cx + R cos(W t)``, ``yr = cy + R sin(W t)``, ``W = speed / R`` (anticlockwise)."""
+class _Periodic(Trajectory):
+    """A closed curve of size ``radius`` about ``center`` at angular rate ``W = speed / R``."""
 
     def __init__(self, center: tuple[float, float], radius: float, speed: float) -> None:
-        """Build a circle of ``radius`` [m] about ``center`` run at ``speed`` [m/s]."""
+        """Place the curve of size ``radius`` [m] about ``center``, run at ``speed`` [m/s]."""
         self.cx, self.cy = float(center[0]), float(center[1])
         self.radius = float(radius)
         self.omega = float(speed) / self.radius
         self.period = 2.0 * np.pi / self.omega
+
+
+class Circle(_Periodic):
+    """``xr = cx + R cos(W t)``, ``yr = cy + R sin(W t)``, ``W = speed / R`` (anticlockwise)."""
 
     def _derivatives(self, t):
         r, om = self.radius, self.omega
@@ -94,15 +98,8 @@ class Circle(Trajectory):
                 -r * om * om * c, -r * om * om * s)
 
 
-class FigureEight(Trajectory):
+class FigureEight(_Periodic):
     """``xr = cx + R sin(W t)``, ``yr = cy + R sin(W t) cos(W t)``, ``W = speed / R``."""
-
-    def __init__(self, center: tuple[float, float], radius: float, speed: float) -> None:
-        """Build a figure-eight of half-size ``radius`` [m] about ``center``."""
-        self.cx, self.cy = float(center[0]), float(center[1])
-        self.radius = float(radius)
-        self.omega = float(speed) / self.radius
-        self.period = 2.0 * np.pi / self.omega
 
     def _derivatives(self, t):
         r, om = self.radius, self.omega

@@ -1,4 +1,5 @@
-"""Repairing the bag of a killed recorder: whatever was flushed survives, nothing else breaks.
+"""
+Repairing the bag of a killed recorder: whatever was flushed survives, nothing else breaks.
 
 A kill -9 leaves exactly the bytes the writer had handed to the operating system; these
 tests take that image of a recording (flushed in groups of K messages, plus an unflushed
@@ -11,16 +12,15 @@ import tempfile
 from geometry_msgs.msg import Twist
 from hypothesis import given, settings, strategies as st
 from mcap.reader import make_reader
-import pytest
-from rclpy.serialization import serialize_message
-import yaml
-
 from p3at_nmpc.bag.metadata import TopicInfo
 from p3at_nmpc.bag.msgdefs import message_definition
 from p3at_nmpc.bag.qos import QosProfile
 from p3at_nmpc.bag.reader import read_bag
 from p3at_nmpc.bag.repair import main, repair, RepairError
 from p3at_nmpc.bag.writer import BagWriter
+import pytest
+from rclpy.serialization import serialize_message
+import yaml
 
 K = 7       # messages per flush (one chunk each)
 GROUPS = 6  # flushes before the "kill"

@@ -1,4 +1,5 @@
-"""The bag writer, checked through two readers that share none of its code.
+"""
+The bag writer, checked through two readers that share none of its code.
 
 A bag of real CDR messages (serialized by rclpy) is read back with ``rosbags`` (the
 project's reader, :func:`p3at_nmpc.bag.reader.read_bag`) and with ``mcap`` +
@@ -15,17 +16,16 @@ from geometry_msgs.msg import Twist
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from nav_msgs.msg import Odometry
-import pytest
-from rclpy.serialization import serialize_message
-from rosbags.typesys import get_types_from_msg, get_typestore, Stores
-from sensor_msgs.msg import PointCloud2, PointField
-import yaml
-
 from p3at_nmpc.bag.metadata import TopicInfo
 from p3at_nmpc.bag.msgdefs import message_definition, MessageDefinitionError
 from p3at_nmpc.bag.qos import dump_qos_profiles, INFINITE_NS, parse_qos_profiles, QosProfile
 from p3at_nmpc.bag.reader import BagReadError, read_bag
 from p3at_nmpc.bag.writer import BagWriter
+import pytest
+from rclpy.serialization import serialize_message
+from rosbags.typesys import get_types_from_msg, get_typestore, Stores
+from sensor_msgs.msg import PointCloud2, PointField
+import yaml
 
 T0 = 1_700_000_000_000_000_000
 N = 40

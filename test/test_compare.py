@@ -1,4 +1,5 @@
-"""The comparison of cases over seeds, run with stand-in estimators and controllers.
+"""
+The comparison of cases over seeds, run with stand-in estimators and controllers.
 
 ``TrueState`` stands in for both estimators; ``Feedforward`` for DFL and a slower feedforward
 for NMPC, so that two controllers give two different true paths from the same noise.  The
@@ -10,9 +11,6 @@ import json
 import math
 
 import numpy as np
-import pytest
-from scipy import stats
-
 from p3at_nmpc.compare import (Case, node_values, PAPER_CASES, run_comparison, Scenario,
                                SCENARIOS, write_comparison)
 from p3at_nmpc.config import ConfigError, from_values, SharedConfig
@@ -21,6 +19,8 @@ from p3at_nmpc.nodes import default_params_file
 from p3at_nmpc.report.figures import FIGURES
 from p3at_nmpc.simulation import Feedforward, TrueState
 from p3at_nmpc.trajectory import make_trajectory
+import pytest
+from scipy import stats
 
 DURATION = 14.0
 PNG = b'\x89PNG\r\n\x1a\n'

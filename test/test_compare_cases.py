@@ -1,4 +1,5 @@
-"""The paper's four cases with the real estimators and controllers, built by the factory.
+"""
+The paper's four cases with the real estimators and controllers, built by the factory.
 
 Two seeds of 60 s (two passes of the obstacle) per case, through :mod:`p3at_nmpc.factory`.
 The thresholds are the product's promises (``notes/paper-reference.md``): no case stalls or
@@ -12,11 +13,10 @@ as well as EKF.
 import json
 
 import numpy as np
-import pytest
-
 from p3at_nmpc import cli
 from p3at_nmpc.compare import PAPER_CASES, run_comparison, write_comparison
 from p3at_nmpc.report.figures import FIGURES
+import pytest
 
 SEEDS = 2
 DURATION = 60.0

@@ -1,17 +1,8 @@
 """Run flake8 with the ament configuration (max line 99, google imports, single quotes)."""
 
-from pathlib import Path
-
 from ament_flake8.main import main_with_errors
+from lint_paths import excluded_dirs, PACKAGE_ROOT
 import pytest
-
-PACKAGE_ROOT = Path(__file__).resolve().parents[1]
-
-
-def colcon_output_dirs(root: Path) -> list[str]:
-    """List the directories a colcon build in the package root leaves (copies of code)."""
-    return [str(d) for d in root.iterdir()
-            if d.is_dir() and ((d / 'COLCON_IGNORE').exists() or (d / 'AMENT_IGNORE').exists())]
 
 
 @pytest.mark.flake8
@@ -21,7 +12,7 @@ def test_flake8(monkeypatch):
     # directory pytest was started in.
     monkeypatch.chdir(PACKAGE_ROOT)
     argv = []
-    excludes = colcon_output_dirs(PACKAGE_ROOT)
+    excludes = excluded_dirs()
     if excludes:
         argv += ['--exclude', *excludes]
     rc, errors = main_with_errors(argv=argv)

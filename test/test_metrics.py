@@ -4,14 +4,13 @@ import json
 import math
 
 import numpy as np
-import pytest
-from scipy import stats
-
 from p3at_nmpc.metrics import (ALL_COLUMNS, compute_metrics, DEFAULT_COLUMNS, markdown_table,
                                Metrics, path_distance, summarise, World)
 from p3at_nmpc.obstacles import clearance, Obstacle
 from p3at_nmpc.simulation import SimResult
 from p3at_nmpc.trajectory import Circle
+import pytest
+from scipy import stats
 
 DT = 0.1
 CIRCLE = Circle((0.0, 0.0), 2.0, 0.5)

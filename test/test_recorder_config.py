@@ -2,12 +2,11 @@
 
 import re
 
-import pytest
-
 from p3at_nmpc.bag.qos import QosProfile
 from p3at_nmpc.bag.recording import (default_output, matches_all, RecorderConfig,
                                      subscription_qos, TopicSelector)
 from p3at_nmpc.config import ConfigError
+import pytest
 
 RELIABLE = QosProfile(history='unknown', depth=0)
 BEST_EFFORT = QosProfile(reliability='best_effort')

@@ -1,4 +1,5 @@
-"""The recorder node as users run it: a separate process on real DDS, stopped by signals.
+"""
+The recorder node as users run it: a separate process on real DDS, stopped by signals.
 
 Publishers live in the test process.  Messages counted as "must be recorded" are published
 only once the recorder's subscription has matched (``get_subscription_count``, plus a short
@@ -12,6 +13,8 @@ import sys
 import time
 
 from geometry_msgs.msg import Twist
+from p3at_nmpc.bag.reader import read_bag
+from p3at_nmpc.bag.repair import main as repair_main
 import pytest
 import rclpy
 from rclpy.context import Context
@@ -19,9 +22,6 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import Marker, MarkerArray
 import yaml
-
-from p3at_nmpc.bag.reader import read_bag
-from p3at_nmpc.bag.repair import main as repair_main
 
 pytestmark = pytest.mark.ros
 

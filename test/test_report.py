@@ -1,4 +1,5 @@
-"""Runs rebuilt from bags, and the report of a run (figures, metrics.json, metrics.md).
+"""
+Runs rebuilt from bags, and the report of a run (figures, metrics.json, metrics.md).
 
 The bags are written here with ``rosbags``' own writer and serializer (a test fixture), from
 a synthetic run whose every value is known, as the nodes would publish it (DESIGN section 4).
@@ -8,10 +9,6 @@ import json
 import math
 
 import numpy as np
-import pytest
-from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import get_typestore, Stores
-
 from p3at_nmpc import cli
 from p3at_nmpc.bag.reader import BagReadError
 from p3at_nmpc.metrics import ALL_COLUMNS, compute_metrics, World
@@ -20,6 +17,9 @@ from p3at_nmpc.report import read_run, report_bag, write_report
 from p3at_nmpc.report.figures import FIGURES
 from p3at_nmpc.simulation import SimResult
 from p3at_nmpc.trajectory import Circle
+import pytest
+from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.typesys import get_typestore, Stores
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 T = STORE.types

@@ -1,4 +1,5 @@
-"""rosbag2 (MCAP) bags without rosbag2: writer, repair after a crash, and an independent reader.
+"""
+rosbag2 (MCAP) bags without rosbag2: writer, repair after a crash, and an independent reader.
 
 Everything here works on CDR bytes and plain Python descriptions of topics and QoS, so it never
 imports rclpy: :mod:`.writer` writes a bag directory that ``ros2 bag`` (Jazzy) opens,

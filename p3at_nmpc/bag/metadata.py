@@ -1,4 +1,5 @@
-"""The rosbag2 bag description (metadata version 9, as ROS 2 Jazzy writes and reads it).
+"""
+The rosbag2 bag description (metadata version 9, as ROS 2 Jazzy writes and reads it).
 
 The same mapping goes to ``metadata.yaml`` beside the MCAP file (under the key
 ``rosbag2_bagfile_information``) and into the MCAP file itself, as the ``serialized_metadata``

@@ -1,4 +1,5 @@
-"""Message definitions and type hashes of installed ROS interfaces, as rosbag2 stores them.
+"""
+Message definitions and type hashes of installed ROS interfaces, as rosbag2 stores them.
 
 rosbag2 stores, per message type, the root ``.msg`` text followed by the text of every type it
 depends on (recursively, each once, in sorted order), each after a line of 80 ``=`` and a

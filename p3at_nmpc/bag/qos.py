@@ -1,4 +1,5 @@
-"""QoS profiles as rosbag2 stores them, in plain Python (no rclpy).
+"""
+QoS profiles as rosbag2 stores them, in plain Python (no rclpy).
 
 rosbag2 records the QoS that the publishers of a topic offered, once in each MCAP channel's
 metadata (a YAML string) and once in ``metadata.yaml`` (a YAML list).  Jazzy (metadata

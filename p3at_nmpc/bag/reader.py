@@ -1,4 +1,5 @@
-"""The project's independent bag reader: ``rosbags``, sharing no code with our writer.
+"""
+The project's independent bag reader: ``rosbags``, sharing no code with our writer.
 
 Reports and tests read bags through this module, so that a bug in
 :mod:`p3at_nmpc.bag.writer` cannot hide itself by being read back the same way.  Messages are
@@ -24,7 +25,8 @@ class BagReadError(Exception):
 
 def read_bag(bag_dir: str | os.PathLike[str],
              topics: Iterable[str] | None = None) -> dict[str, list[tuple[int, Any]]]:
-    """Return ``{topic: [(log_time_ns, message), ...]}`` of a rosbag2 bag, in log-time order.
+    """
+    Return ``{topic: [(log_time_ns, message), ...]}`` of a rosbag2 bag, in log-time order.
 
     Messages are ``rosbags`` dataclasses with the ROS field names.  ``topics`` limits the
     result to those topic names; every selected topic is a key, also one without messages.

@@ -1,4 +1,5 @@
-"""What the recorder records and how it subscribes: its configuration and its decisions.
+"""
+What the recorder records and how it subscribes: its configuration and its decisions.
 
 The recorder node (:mod:`p3at_nmpc.ros.recorder_node`) is glue around these pure functions:
 :class:`RecorderConfig` is its parameter schema, :class:`TopicSelector` decides which
@@ -61,7 +62,8 @@ class RecorderConfig:
 
 
 class TopicSelector:
-    """Decide from its absolute name whether a discovered topic is recorded.
+    """
+    Decide from its absolute name whether a discovered topic is recorded.
 
     A topic listed in ``topics`` is always recorded.  Otherwise, when ``topics`` is empty or
     ``topic_regex`` is given, a topic is recorded if ``topic_regex`` (empty: anything)
@@ -87,7 +89,8 @@ class TopicSelector:
 
 
 def subscription_qos(offers: Sequence[QosProfile]) -> QosProfile:
-    """Return the subscription QoS that matches every offered profile and loses the least.
+    """
+    Return the subscription QoS that matches every offered profile and loses the least.
 
     Reliable only if every publisher is reliable, transient-local only if every publisher
     is (then the latched messages are received too); keep-last with a deep queue.

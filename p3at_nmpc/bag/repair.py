@@ -1,4 +1,5 @@
-"""Complete the bag of a recorder that was killed: ``p3at bag-repair DIR``.
+"""
+Complete the bag of a recorder that was killed: ``p3at bag-repair DIR``.
 
 A killed :class:`~p3at_nmpc.bag.writer.BagWriter` leaves an MCAP file without its summary (and
 so unreadable by rosbag2) and no ``metadata.yaml``.  :func:`repair` reads the file record by
@@ -118,7 +119,8 @@ def _copy(source: str, writer: BagWriter, report: RepairReport) -> None:
 
 
 def _readable_records(f: BinaryIO, source: str, report: RepairReport) -> Iterator[object]:
-    """Yield the records of an MCAP file up to the first unreadable one (noted in the report).
+    """
+    Yield the records of an MCAP file up to the first unreadable one (noted in the report).
 
     A chunk's records are yielded only once the whole chunk was read and its CRC checked, so
     a truncated chunk yields nothing.

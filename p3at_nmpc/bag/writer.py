@@ -1,4 +1,5 @@
-"""A crash-tolerant rosbag2 MCAP bag writer working on CDR bytes.
+"""
+A crash-tolerant rosbag2 MCAP bag writer working on CDR bytes.
 
 A bag is a directory ``DIR`` holding ``DIR/<name>_0.mcap`` and, once closed,
 ``DIR/metadata.yaml``.  The MCAP file follows rosbag2's ``ros2`` profile: one ``ros2msg``
@@ -33,7 +34,8 @@ def mcap_file_name(bag_dir: str | os.PathLike[str]) -> str:
 
 
 class BagWriter:
-    """Write one rosbag2 MCAP bag; create it on construction, complete it with :meth:`close`.
+    """
+    Write one rosbag2 MCAP bag; create it on construction, complete it with :meth:`close`.
 
     ``bag_dir`` must not exist yet or be an empty directory (FileExistsError otherwise), as
     with ``ros2 bag record``.  Chunks are uncompressed, as rosbag2's default.  Use it as a
@@ -130,7 +132,8 @@ class BagWriter:
         return bag_metadata(self.file_name, self.topics, self.counts, start, self._end_ns)
 
     def close(self) -> dict[str, Any]:
-        """Complete the MCAP file (summary, ``rosbag2`` record), write metadata.yaml; return it.
+        """
+        Complete the MCAP file (summary, ``rosbag2`` record), write metadata.yaml; return it.
 
         Closing twice is harmless.
         """

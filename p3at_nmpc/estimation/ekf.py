@@ -25,12 +25,12 @@ import numpy as np
 
 from .common import (checked_command, EstimatorStats, initial_state, pack_measurement,
                      stamp_tolerance)
-from ..fastcall import BufferedFunction, FUNCTION_OPTIONS
 from .kalman import measurement_update, time_update
 from .models import (control_variances, dynamics_function, EstimationModel, landmark_positions,
                      measurement_function, measurement_variances, N_NOISE, noise_parameters,
                      UNICYCLE)
 from ..config import param, SharedConfig
+from ..fastcall import BufferedFunction, FUNCTION_OPTIONS
 from ..interfaces import Measurement
 from ..model import ca_wrap_angle, NX
 

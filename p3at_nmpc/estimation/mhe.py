@@ -31,12 +31,12 @@ import numpy as np
 from .common import (checked_command, EstimatorStats, has_elements, initial_state,
                      stamp_tolerance)
 from .ekf import predict_function
-from ..fastcall import BufferedFunction
 from .mhe_problem import (bounds_function, marginalise_function, MheLayout, nlp, qp_function,
                           rti_function)
 from .mhe_window import MheWindow
 from .models import EstimationModel, landmark_positions, noise_parameters, UNICYCLE
 from ..config import param, SharedConfig
+from ..fastcall import BufferedFunction
 from ..interfaces import Measurement
 from ..model import NX
 

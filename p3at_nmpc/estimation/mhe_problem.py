@@ -42,10 +42,10 @@ from typing import NamedTuple
 
 import casadi as ca
 
-from ..fastcall import FUNCTION_OPTIONS
 from .kalman import information_update, innovations, time_update
 from .models import (control_variances, dynamics_function, EstimationModel,
                      measurement_function, measurement_variances, N_NOISE)
+from ..fastcall import FUNCTION_OPTIONS
 from ..model import NU, NX
 
 __all__ = ['MheLayout', 'rti_function', 'qp_function', 'nlp', 'bounds_function',

@@ -27,7 +27,7 @@ import yaml
 
 from ..config import ConfigError
 from ..launcher import NodeGroup, NodeSpec, ros_environment
-from ..nodes import default_params_file, NODE_NAMES, route_overrides
+from ..nodes import add_system_arguments, default_params_file, NODE_NAMES, route_overrides
 
 __all__ = ['add_arguments', 'run']
 
@@ -36,14 +36,8 @@ STOP_ORDER = ('nmpc_node', 'dfl_node', 'ekf_node', 'mhe_node', 'plant_node', 're
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Return the options of ``p3at launch`` (DESIGN section 3)."""
-    parser.add_argument('--estimator', choices=('ekf', 'mhe'), default='mhe')
-    parser.add_argument('--controller', choices=('nmpc', 'dfl'), default='nmpc')
-    parser.add_argument('--params', type=Path, default=None,
-                        help='parameter file (default: the package config/p3at.yaml)')
-    parser.add_argument('--set', dest='overrides', action='append', default=[],
-                        metavar='[NODE:]NAME=VALUE',
-                        help='override a parameter in every node that has it, or in NODE only')
+    """Add the options of ``p3at launch`` (DESIGN section 3)."""
+    add_system_arguments(parser)
     parser.add_argument('--duration', type=float, default=60.0,
                         help='seconds to run once every node is up (default 60)')
     parser.add_argument('--out', type=Path, default=None,

@@ -1,4 +1,5 @@
-"""The recorder node ``p3at_recorder``: every topic of the system into a rosbag2 MCAP bag.
+"""
+The recorder node ``p3at_recorder``: every topic of the system into a rosbag2 MCAP bag.
 
 It discovers topics periodically, subscribes each selected one in raw (CDR) form with a QoS
 that matches all its publishers, and writes each message with its receive time (node clock)
@@ -76,7 +77,8 @@ class RecorderNode(ConfiguredNode):
     """Record the selected topics of the ROS graph into a new bag until closed."""
 
     def __init__(self, **kwargs: Any) -> None:
-        """Read and check the parameters, create the bag and start discovering topics.
+        """
+        Read and check the parameters, create the bag and start discovering topics.
 
         A bad parameter raises :class:`ConfigError` before anything is created on disk.
         """
