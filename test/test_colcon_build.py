@@ -109,10 +109,11 @@ def test_package_is_registered_in_the_ament_index(workspace):
     assert Path(lookup.stdout.strip()) == prefix / 'share' / PACKAGE
 
 
-def test_manifest_and_parameter_file_are_installed(workspace):
+def test_manifest_parameter_and_launch_files_are_installed(workspace):
     prefix, _ = workspace
     assert (prefix / 'share' / PACKAGE / 'package.xml').is_file()
     assert (prefix / 'share' / PACKAGE / 'config' / 'p3at.yaml').is_file()
+    assert (prefix / 'share' / PACKAGE / 'launch' / 'p3at_nmpc.launch.py').is_file()
 
 
 def test_installed_package_is_the_one_imported(workspace):
