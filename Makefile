@@ -20,6 +20,9 @@ $(VENV)/.installed: requirements.txt requirements-dev.txt setup.py
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --disable-pip-version-check -q -r requirements-dev.txt
 	$(BIN)/pip install --disable-pip-version-check -q --no-deps --no-build-isolation -e .
+	# setup.cfg puts the console scripts where ros2 run looks (lib/p3at_nmpc); link them
+	# into the venv's bin as well, so that an activated venv has p3at, plant_node, ...
+	for exe in $(VENV)/lib/p3at_nmpc/*; do ln -sf "../lib/p3at_nmpc/$$(basename $$exe)" $(BIN)/; done
 	touch $@
 
 demo: setup

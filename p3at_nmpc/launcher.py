@@ -143,8 +143,9 @@ class NodeProcess:
         return self.process.returncode
 
     def output(self) -> str:
-        """Return everything the node printed so far."""
-        self._log.flush()
+        """Return everything the node printed so far (also after it stopped)."""
+        if not self._log.closed:
+            self._log.flush()
         return self.log_path.read_text(errors='replace')
 
 
