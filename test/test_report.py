@@ -30,11 +30,14 @@ WORLD = World((Obstacle(-2.6, 0.0, 0.3, 0.2),), ((4.0, 4.0), (-4.0, 4.0), (0.0, 
 PNG = b'\x89PNG\r\n\x1a\n'
 
 
+CIRCLE = Circle((0.0, 0.0), 2.0, 0.5)
+
+
 def synthetic_run(n: int = 200, seed: int = 3) -> SimResult:
     """Return a run on a 2 m circle with noisy truth, estimate, commands and timings."""
     rng = np.random.default_rng(seed)
     t = np.arange(n) * DT
-    ref = Circle((0.0, 0.0), 2.0, 0.5)(t)
+    ref = CIRCLE(t)
     reference = np.column_stack([ref.pose(), ref.controls()])
     x_true = reference[:, :3] + rng.normal(0.0, [0.05, 0.05, 0.02], (n, 3))
     x_true[:, 2] = np.angle(np.exp(1j * x_true[:, 2]))
@@ -118,13 +121,16 @@ def status(name: str, fqn: str, values: dict[str, float | str]):
 
 def write_bag(path, run: SimResult, world: World = WORLD, namespace: str = '',
               stamped: bool = False, every: int = 1, reference_from: int = 0,
-              others: bool = False, dip: tuple[int, float] | None = None) -> None:
+              others: bool = False, dip: tuple[int, float] | None = None,
+              reference_phase: float = 0.0) -> None:
     """
     Record ``run`` as the nodes publish it.
 
     ``every``: diagnostics every so many steps; ``reference_from``: the controller starts at
     that sample; ``others``: add statuses of a robot2; ``dip``: (k, clearance) the plant
-    reports from sample k on, as if it had come that close between two samples.
+    reports from sample k on, as if it had come that close between two samples;
+    ``reference_phase``: the controller's timer runs this many seconds after each sample (the
+    reference it publishes is the synthetic run's circle at that time).
     """
     prefix = f'/{namespace}' if namespace else ''
     cmd_type = 'geometry_msgs/msg/TwistStamped' if stamped else 'geometry_msgs/msg/Twist'
@@ -148,9 +154,13 @@ def write_bag(path, run: SimResult, world: World = WORLD, namespace: str = '',
         records.append((ns + 2 * MS, f'{prefix}/odometry/filtered',
                         odometry(ns, run.x_hat[k], run.P[k])))
         if k >= reference_from:
-            records.append((ns + 4 * MS, f'{prefix}/reference/current',
-                            odometry(ns + 3 * MS, run.reference[k, :3], None,
-                                     *run.reference[k, 3:])))
+            # reference/current is stamped with the time it refers to (the reference is
+            # interpolated at the ground-truth stamps).
+            shifted = int(round(reference_phase * 1e9))
+            ref = run.reference[k] if not shifted else np.concatenate(
+                [CIRCLE(t + reference_phase).pose(), CIRCLE(t + reference_phase).controls()])
+            records.append((ns + shifted + 4 * MS, f'{prefix}/reference/current',
+                            odometry(ns + shifted, ref[:3], None, *ref[3:])))
             cmd = twist(*run.u[k])
             if stamped:
                 cmd = T['geometry_msgs/msg/TwistStamped'](header=header(ns + 3 * MS), twist=cmd)
@@ -268,3 +278,12 @@ def test_cli_report(tmp_path, capsys):
     assert (tmp_path / 'out' / 'metrics.json').is_file()
     assert cli.main(['report', str(tmp_path / 'bag'), '--out', str(tmp_path / 'x')]) == 2
     assert 'no messages on /ground_truth/odom' in capsys.readouterr().err
+
+
+def test_reference_out_of_phase_with_the_samples_is_interpolated(tmp_path):
+    run = synthetic_run()
+    run.x_true = run.reference[:, :3].copy()  # the robot exactly on its reference
+    write_bag(tmp_path / 'bag', run, reference_phase=0.05)
+    rebuilt = read_run(tmp_path / 'bag', epsilon=0.2).run
+    # Holding the latest reference would pair each pose with one 0.05 s ahead: 2.5 cm.
+    assert rebuilt.tracking_error().max() < 1e-3

@@ -48,6 +48,7 @@ import numpy as np
 from ..bag.reader import BagReadError, read_bag
 from ..config import SharedConfig
 from ..metrics import World
+from ..model import wrap_angle
 from ..obstacles import clearance, Obstacle
 from ..simulation import SimResult
 
@@ -131,6 +132,28 @@ def _sample_of(times: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.nd
     """Index of the sample whose interval holds each time (-1: outside the run)."""
     k = np.searchsorted(starts, times, side='right') - 1
     return np.where((k >= 0) & (times < ends[np.maximum(k, 0)]), k, -1)
+
+
+def _interpolate(rows: np.ndarray, stamps: np.ndarray, times: np.ndarray,
+                 values: list[Any]) -> np.ndarray:
+    """
+    Set ``rows`` to the reference interpolated at the ground-truth ``stamps``.
+
+    The controller's timer is not in phase with the plant's samples, so holding the latest
+    reference would pair a true pose with a reference up to one period older (an error of up
+    to vr dt along the path); the reference is smooth, so it is interpolated instead (the
+    heading unwrapped).  Return the mask of the samples inside the reference's time span.
+    """
+    inside = np.zeros(len(stamps), dtype=bool)
+    if len(times) == 0:
+        return inside
+    table = np.asarray(values, dtype=float)
+    table[:, 2] = np.unwrap(table[:, 2])
+    inside = (stamps >= times[0]) & (stamps <= times[-1])
+    for j in range(table.shape[1]):
+        rows[inside, j] = np.interp(stamps[inside], times, table[:, j])
+    rows[inside, 2] = wrap_angle(rows[inside, 2])
+    return inside
 
 
 def _fill(rows: np.ndarray, held: np.ndarray, values: list[Any]) -> None:
@@ -223,8 +246,7 @@ def read_run(bag_dir: str | os.PathLike[str], namespace: str = '',
     twists = [getattr(m, 'twist', m) for m in msgs]  # TwistStamped or Twist
     _fill(u, _hold(times, ends), [[tw.linear.x, tw.angular.z] for tw in twists])
     times, msgs = timed['reference']
-    reference_held = _hold(times, ends)
-    _fill(reference, reference_held, [
+    covered = _interpolate(reference, stamps, times, [
         _pose(m) + [m.twist.twist.linear.x, m.twist.twist.angular.z] for m in msgs])
 
     world = _world(*timed['markers'], epsilon)
@@ -261,7 +283,7 @@ def read_run(bag_dir: str | os.PathLike[str], namespace: str = '',
     collisions = (int(_number(plant[-1], 'collisions')) if plant else
                   int(np.count_nonzero(inside[1:] & ~inside[:-1])))
 
-    started = np.flatnonzero(reference_held >= 0)
+    started = np.flatnonzero(covered)
     start = int(started[0]) if started.size else 0
     run = SimResult(
         t=(stamps[start:] - stamps[start]) * 1e-9, x_true=x_true[start:], x_hat=x_hat[start:],
