@@ -33,4 +33,3 @@ def test_launch_file_starts_our_executables_under_their_node_names():
     literals = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant)}
     for executable, (_, node_name) in EXECUTABLES.items():
         assert executable in literals and node_name in literals, executable
-
