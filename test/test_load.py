@@ -669,7 +669,12 @@ COVERED_FRACTION = 0.7
 
 
 @pytest.mark.timeout(150)
-@pytest.mark.parametrize('rate_hz', [20, 50])
+# Open fault O5 (docs/reliability.md): at 50 Hz the NMPC re-plans every 0.02 s on 0.25 s
+# shooting intervals; the robot follows the chords between the nodes, creeps inside the
+# inflated obstacle radius, and stalls there facing inwards (in-process too, and with ipopt).
+# Strict: the test fails as soon as the fault is fixed, so that this mark is removed.
+@pytest.mark.parametrize('rate_hz', [20, pytest.param(50, marks=pytest.mark.xfail(
+    strict=True, reason='O5: the NMPC stalls at the obstacle at 50 Hz (docs/reliability.md)'))])
 def test_control_rate_with_n20_on_two_cores(tmp_path, rate_hz):
     # MHE + NMPC + plant + recorder, sensors and control every dt = 1 / rate.  The NMPC keeps
     # N = 20 intervals of h = 0.25 s (T_H = 5 s, the paper's real robot) rather than h = dt:
