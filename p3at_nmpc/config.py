@@ -151,8 +151,8 @@ def validate_value(spec: ParamSpec, value: Any) -> Any:
 
     def fail(reason: str = '') -> ConfigError:
         why = f' ({reason})' if reason else ''
-        return ConfigError(f"parameter '{spec.ros_name}' = {value!r} is invalid{why}: "
-                           f'allowed {spec.range_text()}')
+        return ConfigError(f"parameter '{spec.ros_name}' = {_value_text(value)} is "
+                           f'invalid{why}: allowed {spec.range_text()}')
 
     if kind in ('floats', 'ints', 'strs'):
         if value is None:
@@ -176,6 +176,17 @@ def validate_value(spec: ParamSpec, value: Any) -> Any:
     return item
 
 
+def _value_text(value: Any, limit: int = 200) -> str:
+    """Return a value's repr for a one-line message: never raising, never long."""
+    try:
+        text = repr(value)
+    except ValueError:  # it holds an integer of more digits than Python prints
+        return f'<{type(value).__name__} holding a huge integer>'
+    if '\n' in text:  # an object that prints on several lines
+        text = ' '.join(text.split())
+    return text if len(text) <= limit else text[:limit] + '...'
+
+
 def _coerce_scalar(kind: str, value: Any, fail: Any) -> Any:
     if kind == 'bool':
         if isinstance(value, bool):
@@ -193,7 +204,10 @@ def _coerce_scalar(kind: str, value: Any, fail: Any) -> Any:
                 raise fail('not an integer')
             value = int(value)
         return int(value)
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:  # an integer beyond the largest float
+        raise fail('not finite') from None
     if not math.isfinite(value):
         raise fail('not finite')
     return value

@@ -1,6 +1,9 @@
 """
 Monte Carlo runs of the paper's scenario: EKF consistency, MHE vs EKF, robustness.
 
+Robustness: a restarted estimator whose prior is 9 sigma off, an absurd range, a kidnapped
+robot and an actuator fault (``docs/reliability.md``, O1 and O3).
+
 The scenario is the paper's as ``SharedConfig`` reads it (``notes/paper-reference.md``): the
 circle of radius 2 m at 0.5 m/s, landmarks at (+-4, +-4), Table I noise, the robot starting
 0.3 m / 0.2 rad off the prior.  The robot is driven by the reference's (vr, wr) open loop
@@ -13,14 +16,19 @@ rate, and one RK4 step of a constant-control arc is exact to 1e-9 m.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 from p3at_nmpc.config import SharedConfig
+from p3at_nmpc.estimation.common import pack_measurement
+from p3at_nmpc.estimation.consistency import LOCKOUT_SAMPLES
 from p3at_nmpc.estimation.ekf import Ekf
-from p3at_nmpc.estimation.mhe import Mhe
+from p3at_nmpc.estimation.mhe import ACTUATOR_FAULT, Mhe
 from p3at_nmpc.interfaces import Measurement
-from p3at_nmpc.plant import PlantConfig
+from p3at_nmpc.model import wrap_angle
+from p3at_nmpc.plant import Plant, PlantConfig
 from p3at_nmpc.simulation import SimResult, Simulation
+from p3at_nmpc.trajectory import make_trajectory
 import pytest
 from scipy.stats import chi2
 
@@ -38,7 +46,10 @@ def _run(name: str, seed: int, duration: float = DURATION, on_step=None,
     shared = SharedConfig(seed=seed)
     sim = Simulation.feedforward(shared, estimator=lambda plant: wrap(ESTIMATORS[name](shared)),
                                  duration=duration, plant_config=PLANT)
-    return sim.run(on_step)
+    result = sim.run(on_step)
+    stats = getattr(sim.estimator, 'stats', None)  # a proxy has none
+    result.reinitialisations = stats.reinitialisations if stats else 0
+    return result
 
 
 def _nees(result: SimResult) -> np.ndarray:
@@ -71,6 +82,9 @@ def test_the_ekf_nees_lies_in_the_95_percent_chi_square_band(runs):
           f'{100 * inside:.1f} % of the samples inside')
     assert lo < nees.mean() < hi
     assert inside >= 0.9
+    # the prior (0.3 m / 0.2 rad off, chi-square 1.3) passes the check against the first
+    # sample: no estimator of the scenario ever starts again
+    assert all(r.reinitialisations == 0 for r in results)
 
 
 @pytest.mark.slow
@@ -148,3 +162,201 @@ def test_nan_empty_and_malformed_measurements_change_nothing(name):
     assert np.array_equal(dirty.P, clean.P)
     stats = proxies[0].estimator.stats
     assert stats.elements_skipped == len(clean.t) * 2 * (1 + 8 + 4)
+
+
+# --- a restarted estimator, the gate, a kidnapped robot (O1) ----------------------------------
+
+
+def _drive(seed: int, steps: int, start: int = 0, plant: Plant | None = None
+           ) -> tuple[Plant, list[tuple[Measurement, np.ndarray, np.ndarray]]]:
+    """
+    Drive a plant by the reference open loop; return it and ``steps`` samples from ``start``.
+
+    Each sample is ``(measurement, command after it, true pose at it)``; times count from
+    ``start`` (what a node started then sees).
+    """
+    shared = SharedConfig(seed=seed)
+    plant = plant or Plant(shared, PLANT)
+    reference = make_trajectory(shared)
+    samples = []
+    for k in range(start + steps):
+        t = k * shared.dt
+        ref = reference(t)
+        u = np.array([ref.v, ref.w])
+        if k >= start:
+            z = plant.measure(t)
+            samples.append((dataclasses.replace(z, t=t - start * shared.dt), u,
+                            plant.state.copy()))
+        plant.step(u, shared.dt)
+    return plant, samples
+
+
+def _feed(estimator, samples) -> tuple[np.ndarray, np.ndarray]:
+    """Feed ``samples``; return the position errors [m] and their sigmas after each."""
+    errors, sigmas = [], []
+    for k, (z, u, truth) in enumerate(samples):
+        if k:
+            estimator.predict(samples[k - 1][1], SharedConfig().dt)
+        estimator.correct(z)
+        x, cov = estimator.estimate()
+        errors.append(np.hypot(*(x[:2] - truth[:2])))
+        sigmas.append(math.sqrt(cov[0, 0] + cov[1, 1]))
+    return np.array(errors), np.array(sigmas)
+
+
+@pytest.mark.parametrize('name', ESTIMATORS)
+@pytest.mark.parametrize('seed', [1, 2, 3])
+def test_a_restarted_estimator_starts_from_the_pose_its_first_sample_fixes(name, seed):
+    """Started 7 s into the run, the prior is 9 sigma off; the first estimate is right."""
+    shared = SharedConfig(seed=seed)
+    _, samples = _drive(seed, 30, start=70)
+    estimator = ESTIMATORS[name](shared)
+    x0, p0 = estimator.estimate()
+    e0 = x0 - samples[0][2]
+    e0[2] = wrap_angle(e0[2])
+    assert math.sqrt(e0 @ np.linalg.solve(p0, e0)) > 8.0  # the prior is ~9 sigma off
+    errors, sigmas = _feed(estimator, samples)
+    print(f'\n{name} seed {seed}: first errors {np.round(1e3 * errors[:4], 1)} mm, sigmas '
+          f'{np.round(1e3 * sigmas[:4], 1)} mm')
+    assert estimator.stats.reinitialisations == 1
+    assert errors[0] < 0.01  # a few mm: the sensors' fix, not 0.1-0.4 m
+    assert 0.002 < sigmas[0] < 0.01  # the covariance of the sensor noise, not the prior's
+    assert np.all(errors < 3 * sigmas + 1e-3)
+    assert estimator.stats.measurements_used == len(samples)
+
+
+def test_the_pose_of_one_sample_is_the_maximum_likelihood_fix_with_its_cramer_rao_bound():
+    """Over many samples of one pose the fix is unbiased with the covariance it claims."""
+    shared = SharedConfig(seed=7)
+    ekf = Ekf(shared)
+    plant = Plant(shared, PLANT)
+    fixes = []
+    for k in range(400):
+        z = plant.measure(0.0)
+        values, mask = np.zeros(9), np.zeros(9)
+        pack_measurement(z, 4, values, mask)
+        fixes.append(ekf.consistency.measured_pose(values, mask))
+    e = np.array([f.x for f in fixes]) - plant.state
+    e[:, 2] = wrap_angle(e[:, 2])
+    cov = np.mean([f.cov for f in fixes], axis=0)
+    nees = np.einsum('ki,ij,kj->k', e, np.linalg.inv(cov), e)
+    assert np.all(np.abs(e.mean(axis=0)) < 4 * np.sqrt(np.diag(cov) / len(fixes)))
+    assert 2.6 < nees.mean() < 3.4
+    assert math.sqrt(cov[0, 0] + cov[1, 1]) < 0.01
+
+
+@pytest.mark.parametrize('name', ESTIMATORS)
+def test_the_gate_refuses_an_absurd_range_counts_it_and_changes_nothing_else(name):
+    shared = SharedConfig(seed=4)
+    _, samples = _drive(4, 40)
+    gated, twin = ESTIMATORS[name](shared), ESTIMATORS[name](shared)
+    _feed(gated, samples[:20])
+    _feed(twin, samples[:20])
+    z = samples[20][0]
+    absurd = z.ranges.copy()
+    absurd[1] = 1e9  # finite, and fused as it is without a gate
+    for estimator, sample in ((gated, dataclasses.replace(z, ranges=absurd)),
+                              (twin, dataclasses.replace(z, landmark_ids=z.landmark_ids[[0, 2, 3]],
+                                                         ranges=z.ranges[[0, 2, 3]],
+                                                         bearings=z.bearings[[0, 2, 3]]))):
+        estimator.predict(samples[19][1], shared.dt)
+        estimator.correct(sample)
+    assert gated.stats.elements_gated == 1 and gated.stats.measurements_gated == 1
+    assert gated.stats.reinitialisations == 0
+    assert np.allclose(gated.estimate()[0], twin.estimate()[0], atol=1e-12)
+    assert np.allclose(gated.estimate()[1], twin.estimate()[1], rtol=1e-9, atol=1e-15)
+    # the next samples are fused as usual: the gate locks nothing out
+    errors, sigmas = _feed_on(gated, samples, 21)
+    assert gated.stats.elements_gated == 1
+    assert np.all(errors < 3 * sigmas + 1e-3)
+
+
+def _feed_on(estimator, samples, start: int) -> tuple[np.ndarray, np.ndarray]:
+    """Feed ``samples[start:]`` after ``samples[start - 1]``; return errors and sigmas."""
+    errors, sigmas = [], []
+    for k in range(start, len(samples)):
+        z, _, truth = samples[k]
+        estimator.predict(samples[k - 1][1], z.t - samples[k - 1][0].t)
+        estimator.correct(z)
+        x, cov = estimator.estimate()
+        errors.append(np.hypot(*(x[:2] - truth[:2])))
+        sigmas.append(math.sqrt(cov[0, 0] + cov[1, 1]))
+    return np.array(errors), np.array(sigmas)
+
+
+@pytest.mark.parametrize('name', ESTIMATORS)
+def test_a_kidnapped_robot_is_found_again_at_the_next_sample(name):
+    """Moved 1 m and 0.5 rad while the estimate was sure: the gate refuses, the rule finds it."""
+    shared = SharedConfig(seed=5)
+    plant, samples = _drive(5, 30)
+    estimator = ESTIMATORS[name](shared)
+    _feed(estimator, samples)
+    plant.state = plant.state + np.array([1.0, -0.4, 0.5])
+    _, later = _drive(5, 10, start=30, plant=plant)
+    later = [(dataclasses.replace(z, t=z.t + 30 * shared.dt), u, x) for z, u, x in later]
+    errors, sigmas = _feed_on(estimator, samples[-1:] + later, 1)
+    assert estimator.stats.reinitialisations == 1
+    assert estimator.stats.measurements_gated >= 1
+    assert errors[0] < 0.01 and np.all(errors < 3 * sigmas + 1e-3)
+
+
+@pytest.mark.parametrize('name', ESTIMATORS)
+def test_headings_alone_refused_in_a_row_reopen_the_covariance_no_lock_out(name):
+    """A sample of the heading alone fixes no pose: after a run of refusals, the gate opens."""
+    shared = SharedConfig(seed=6)
+    estimator = ESTIMATORS[name](shared)
+    truth = np.array(shared.initial_pose)
+    estimator.reset(truth + [0.0, 0.0, 1.0], np.diag([1e-6, 1e-6, 1e-8]))  # sure, and wrong
+    rng = np.random.default_rng(6)
+    for k in range(LOCKOUT_SAMPLES + 3):
+        if k:
+            estimator.predict([0.0, 0.0], shared.dt)
+        estimator.correct(Measurement(t=k * shared.dt, heading=truth[2] + 1e-3 *
+                                      rng.standard_normal()))
+        x, cov = estimator.estimate()
+        if k < LOCKOUT_SAMPLES - 1:
+            assert abs(x[2] - truth[2] - 1.0) < 1e-9  # refused
+    assert estimator.stats.elements_gated == LOCKOUT_SAMPLES
+    assert estimator.stats.reinitialisations == 1
+    assert abs(wrap_angle(x[2] - truth[2])) < 3e-3  # fused again
+    assert np.all(np.linalg.eigvalsh(cov) > 0.0)
+
+
+# --- an actuator fault the MHE cannot explain with its noise model (O3) -------------------------
+
+
+def _actuator_fault(name: str, seed: int, scale: tuple[float, float]):
+    """Run 30 s with the fault from 10 to 20 s; return the result and the warning per sample."""
+    warnings = []
+
+    def on_step(k: int, sim: Simulation) -> None:
+        faulty = 10.0 <= k * sim.shared.dt < 20.0
+        sim.plant.config = dataclasses.replace(PLANT, actuator_scale=scale if faulty else
+                                               (1.0, 1.0))
+        warnings.append(getattr(sim.estimator, 'warning', ''))
+    return _run(name, seed, duration=30.0, on_step=on_step), np.array(warnings)
+
+
+@pytest.mark.parametrize('seed', [1, 2])
+@pytest.mark.parametrize('fault, scale', [('failing', (0.2, 1.0)), ('stuck', (0.0, 0.0))])
+def test_under_an_actuator_fault_the_mhe_stays_consistent_and_says_so(fault, scale, seed):
+    """Real v = 0.2 x (or 0 x) the command: no confidently wrong estimate, and a WARN."""
+    ekf, _ = _actuator_fault('ekf', seed, scale)
+    mhe, warnings = _actuator_fault('mhe', seed, scale)
+    t = mhe.t
+    err_ekf, err_mhe = (np.hypot(*r.localisation_error()[:, :2].T) for r in (ekf, mhe))
+    during = (t >= 10.0) & (t < 20.0)
+    settled = (t >= 11.0) & (t < 20.0)
+    nees = _nees(mhe)
+    raised = t[during & (warnings == ACTUATOR_FAULT)]
+    print(f'\n{fault} seed {seed}: max error EKF {1e3 * err_ekf[during].max():.1f} mm, MHE '
+          f'{1e3 * err_mhe[during].max():.1f} mm; MHE NEES {nees[settled].mean():.2f} (EKF '
+          f'{_nees(ekf)[settled].mean():.2f}); warned {raised[0] - 10.0:.1f} s after the onset, '
+          f'{100 * np.mean(warnings[settled] == ACTUATOR_FAULT):.0f} % of the time after')
+    assert err_mhe[during].max() < 0.025  # not the 0.08-0.3 m of hard control bounds
+    assert err_mhe[during].max() <= 1.25 * err_ekf[during].max()
+    assert nees[settled].mean() < 6.0  # not hundreds: the covariance says what is known
+    assert np.all(warnings[(t >= 2.0) & (t < 10.0)] == '')  # no false alarm before
+    assert raised[0] < 11.0 and np.mean(warnings[settled] == ACTUATOR_FAULT) > 0.9
+    assert np.all(warnings[t >= 21.0] == '')  # and it clears when the drive recovers
+    assert err_mhe[t >= 22.0].max() < max(2 * err_mhe[(t >= 2.0) & (t < 10.0)].max(), 0.01)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 from p3at_nmpc.config import SharedConfig
-from p3at_nmpc.estimation.ekf import Ekf
+from p3at_nmpc.estimation.ekf import Ekf, EkfConfig
 from p3at_nmpc.estimation.mhe import Mhe, MheConfig
 from p3at_nmpc.estimation.models import linear_model
 from p3at_nmpc.interfaces import Estimator, Measurement
@@ -125,10 +125,17 @@ B_LIN = np.array([[1.0, 0.0], [0.5, 0.0], [0.0, 1.0]])
 
 
 def test_on_a_linear_problem_the_mhe_is_the_kalman_filter_and_its_arrival_weight_the_ekfs():
-    """The EKF equals the textbook Kalman filter on this problem (test_ekf.py)."""
+    """
+    The EKF equals the textbook Kalman filter on this problem (test_ekf.py).
+
+    The truth is driven with a control noise unlike the model's (so that the arrival update
+    works away from its prediction); the innovation gate, which would refuse some of it, is
+    off.
+    """
     model = linear_model(A_LIN, B_LIN)
-    mhe = Mhe(LINEAR, MheConfig(window=0.5, control_bound_sigmas=WIDE), model=model)
-    ekf = Ekf(LINEAR, model=model)
+    mhe = Mhe(LINEAR, MheConfig(window=0.5, control_bound_sigmas=WIDE, innovation_gate=0.0),
+              model=model)
+    ekf = Ekf(LINEAR, EkfConfig(innovation_gate=0.0), model=model)
     rng = np.random.default_rng(5)
     x = np.array(LINEAR.initial_pose)
     priors = {}
@@ -175,16 +182,21 @@ def test_on_the_robot_the_arrival_weight_stays_close_to_the_ekf_covariance():
             assert np.allclose(mhe.estimate()[1], ekf.estimate()[1], rtol=0.05, atol=1e-9), k
 
 
-def test_bounded_steps_converge_to_the_bounded_reference():
-    """With tight bounds the RTI solves the bounded QP (qrqp) and converges to ipopt's."""
-    config = MheConfig(control_bound_sigmas=1.0)
-    rti, ref = Mhe(SHARED, config), Mhe(SHARED, MheConfig(control_bound_sigmas=1.0,
-                                                          solver='ipopt'))
+@pytest.mark.parametrize('solver', ['ipopt', 'fatrop'])
+def test_soft_bounds_the_rti_converges_to_the_converged_estimate_of_the_same_cost(solver):
+    """
+    With a reach of 1 sigma the soft bounds act; iterated, the RTI reaches the NLP's optimum.
+
+    The RTI takes the Huber cost by reweighting (its fixed point is the optimum); ipopt and
+    fatrop solve it exactly.  Beyond the reach a real control is allowed, at a linear cost.
+    """
+    rti = Mhe(SHARED, MheConfig(control_bound_sigmas=1.0))
+    ref = Mhe(SHARED, MheConfig(control_bound_sigmas=1.0, solver=solver))
     samples = _samples(8, dropout=0.0)
     _feed(rti, samples)
     _feed(ref, samples)
-    assert rti.qp_steps > 0
-    for _ in range(15):
+    assert rti.soft_steps > 0 and ref.status == 'converged'
+    for _ in range(20):
         rti.iterate()
     _, xs, us = rti.trajectory()
     _, xs_ref, us_ref = ref.trajectory()
@@ -193,8 +205,7 @@ def test_bounded_steps_converge_to_the_bounded_reference():
     noise = MotionNoise(SHARED.alpha)
     reach = np.array([np.sqrt(noise.variances(_command(k))) for k in range(len(us))])
     commands = np.array([_command(k) for k in range(len(us))])
-    assert np.all(np.abs(us - commands) <= reach * (1 + 1e-6))
-    assert np.any(np.abs(us - commands) >= reach * (1 - 1e-6))
+    assert np.any(np.abs(us - commands) > 1.5 * reach)
 
 
 @pytest.mark.parametrize('solver', ['ipopt', 'rti'])

@@ -7,7 +7,9 @@ What the EKF and the MHE share around their mathematics: inputs, time and counte
   or repeated or whose range is not positive (an impossible reading).
 - :func:`checked_command` refuses a non-finite command and clips it to the bounds (15) as
   the P3-AT does, so the estimators predict with what the wheels were asked to do.
-- :class:`EstimatorStats` holds the counters the nodes publish in ``/diagnostics``;
+- :class:`EstimatorStats` holds the counters the nodes publish in ``/diagnostics``
+  (the gate's and the re-initialisations' among them,
+  :mod:`p3at_nmpc.estimation.consistency`);
   :class:`EstimatorNodeConfig` the parameters of their message handling (here, without
   rclpy, so that the tools can read every node's schema).
 """
@@ -23,7 +25,7 @@ from ..config import param, SharedConfig
 from ..interfaces import Measurement
 
 __all__ = ['EstimatorNodeConfig', 'EstimatorStats', 'pack_measurement', 'has_elements',
-           'checked_command', 'initial_state', 'stamp_tolerance']
+           'checked_command', 'initial_state', 'checked_prior', 'stamp_tolerance']
 
 
 @dataclass(frozen=True)
@@ -46,6 +48,9 @@ class EstimatorStats:
     measurements_used: int = 0  # corrections that fused at least one element
     elements_skipped: int = 0  # NaN / Inf / unknown-id / repeated elements ignored
     measurements_dropped: int = 0  # samples older than the estimator can place
+    elements_gated: int = 0  # headings and landmarks refused by the innovation gate
+    measurements_gated: int = 0  # samples with at least one of those
+    reinitialisations: int = 0  # starts from a measured pose (or a reopened covariance)
 
 
 def pack_measurement(z: Measurement, n_landmarks: int, values: np.ndarray,
@@ -103,6 +108,28 @@ def initial_state(shared: SharedConfig) -> tuple[np.ndarray, np.ndarray]:
     """Return the prior mean and covariance Sigma_0 (Table I) of a configuration."""
     return (np.array(shared.initial_estimate, dtype=float),
             np.diag(np.asarray(shared.initial_covariance, dtype=float)))
+
+
+def checked_prior(x0: np.ndarray, cov0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return ``(x0, cov0)`` as float arrays, heading wrapped; ValueError if unusable.
+
+    ``cov0`` must be a finite, symmetric positive definite (3, 3) matrix.
+    """
+    x = np.array(x0, dtype=float).reshape(-1)
+    cov = np.array(cov0, dtype=float)
+    if x.shape != (3,) or cov.shape != (3, 3):
+        raise ValueError(f'a prior is a pose (3,) and a covariance (3, 3), got {x.shape} and '
+                         f'{cov.shape}')
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(cov))):
+        raise ValueError('a prior must be finite')
+    cov = 0.5 * (cov + cov.T)
+    try:
+        np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        raise ValueError('a prior covariance must be positive definite') from None
+    x[2] = math.remainder(x[2], 2.0 * math.pi)
+    return x, cov
 
 
 def stamp_tolerance(shared: SharedConfig) -> float:

@@ -12,6 +12,7 @@ as the arrival cost of the first of them.
 Nodes enter at the end (:meth:`MheWindow.append`), or between two nodes when a sample
 arrives out of order (:meth:`MheWindow.split`).  When a full window takes a node, the oldest
 leaves through ``marginalise``, which folds it into the arrival cost of the next one.
+:meth:`MheWindow.reset` empties the window to one node with a new prior (a restart).
 """
 
 from __future__ import annotations
@@ -42,8 +43,6 @@ class MheWindow:
         n, ny = layout.n_intervals, layout.ny
         self.p = np.zeros(layout.np)
         self.prior = self.p[:NX + NX * NX]
-        self.prior[:NX] = x0
-        self.prior[NX:] = np.asarray(sigma0, dtype=float).reshape(-1)
         self.header = self.p[NX + NX * NX:layout.header]
         self.nodes = self.p[layout.header:].reshape(n + 1, layout.node_width)
         self.z = self.nodes[:, :ny]
@@ -51,11 +50,21 @@ class MheWindow:
         self.u_cmd = self.nodes[:, 2 * ny:2 * ny + NU]
         self.dt = self.nodes[:, 2 * ny + NU]
         self.rows = np.zeros((n + 1, NX + NU))  # x_k, u_k (the last u is not in w)
-        self.rows[:, :NX] = x0
         self.w = self.rows.reshape(-1)[:layout.nw]
         self.t = np.full(n + 1, np.nan)
-        self.t[n] = t0
+        self.reset(x0, sigma0, t0)
+
+    def reset(self, x0: np.ndarray, sigma0: np.ndarray, t0: float) -> None:
+        """Empty the window to one node at ``t0`` whose arrival cost is ``(x0, sigma0)``."""
+        self.prior[:NX] = x0
+        self.prior[NX:] = np.asarray(sigma0, dtype=float).reshape(-1)
+        self.nodes[:] = 0.0
+        self.rows[:] = 0.0
+        self.rows[:, :NX] = x0
+        self.t[:] = np.nan
+        self.t[self.layout.n_intervals] = t0
         self.count = 1
+        self._rewrap()
 
     @property
     def newest(self) -> int:
@@ -77,12 +86,17 @@ class MheWindow:
         rows = np.flatnonzero(np.abs(self.t[self.oldest:] - t) <= tolerance)
         return self.oldest + int(rows[0]) if rows.size else None
 
-    def append(self, t: float, u_cmd: np.ndarray, x: np.ndarray) -> None:
-        """Add a node at ``t`` reached from the newest under ``u_cmd``, its state guess ``x``."""
+    def append(self, t: float, u_cmd: np.ndarray, x: np.ndarray,
+               u: np.ndarray | None = None) -> None:
+        """
+        Add a node at ``t`` reached from the newest under ``u_cmd``, its state guess ``x``.
+
+        ``u`` is the guess of the interval's real control (default: the command).
+        """
         last = self.newest
         self.u_cmd[last] = u_cmd
         self.dt[last] = t - self.t[last]
-        self.rows[last, NX:] = u_cmd
+        self.rows[last, NX:] = u_cmd if u is None else u
         self._insert(last + 1, t, x, np.zeros(NU), 0.0)
 
     def split(self, row: int, t: float, x: np.ndarray) -> int:

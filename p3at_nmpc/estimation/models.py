@@ -7,14 +7,17 @@ are wrapped).  :data:`UNICYCLE` is the paper's P3-AT; tests inject a linear mode
 the EKF and the MHE must reduce to the textbook Kalman filter.
 
 The stacked measurement of (9) is ``[phi, R_1, beta_1, ..., R_L, beta_L]`` for the ``L``
-configured landmarks; the noise parameters travel as one vector
-``[s_phi, s_R, s_beta, a1, a2, a3, a4, floor]`` (Table I and (11)-(14)) so that a runtime
-change of the noise never rebuilds a solver.
+configured landmarks.  ``locate`` and ``orient`` invert it for one sample (numpy): the
+position one landmark's rows give at a known heading, and the heading that the landmarks'
+rows give without one (:mod:`p3at_nmpc.estimation.consistency`).  The noise parameters
+travel as one vector ``[s_phi, s_R, s_beta, a1, a2, a3, a4, floor]`` (Table I and
+(11)-(14)) so that a runtime change of the noise never rebuilds a solver.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 from typing import Callable
 
 import casadi as ca
@@ -43,6 +46,30 @@ def _landmark_far_enough(x: ca.SX, landmark: ca.SX) -> ca.SX:
     return ca.sumsqr(landmark - x[:2]) > _MIN_RANGE ** 2
 
 
+#: ``(heading, landmark (2,), rows (2,)) -> position (2,)``: where one landmark's range and
+#: bearing put the robot at a known heading.
+Locate = Callable[[float, np.ndarray, tuple[float, float]], np.ndarray]
+#: ``(landmarks (k, 2), rows (k, 2)) -> heading``: the heading k >= 2 landmarks' rows imply.
+Orient = Callable[[np.ndarray, np.ndarray], float]
+
+
+def _unicycle_locate(heading: float, landmark: np.ndarray, rows: tuple[float, float]
+                     ) -> np.ndarray:
+    """``p = l - R [cos(phi + beta), sin(phi + beta)]`` (the inverse of (7) at phi)."""
+    rng, bearing = rows
+    return np.array([landmark[0] - rng * math.cos(heading + bearing),
+                     landmark[1] - rng * math.sin(heading + bearing)])
+
+
+def _unicycle_orient(landmarks: np.ndarray, rows: np.ndarray) -> float:
+    """Return the rotation that maps the landmarks seen from the robot onto the map."""
+    seen = rows[:, :1] * np.column_stack([np.cos(rows[:, 1]), np.sin(rows[:, 1])])
+    seen = seen - seen.mean(axis=0)
+    world = landmarks - landmarks.mean(axis=0)
+    cross = np.sum(seen[:, 0] * world[:, 1] - seen[:, 1] * world[:, 0])
+    return float(math.atan2(cross, np.sum(seen * world)))
+
+
 @dataclass(frozen=True)
 class EstimationModel:
     """
@@ -51,7 +78,9 @@ class EstimationModel:
     ``dynamics(x, u, dt)`` is the discrete transition (2) under a control held over ``dt``;
     ``heading(x)`` and ``landmark(x, (xl, yl))`` the measurement functions (7);
     ``wrapped`` tells, for heading, range and bearing rows, whether the residual is an angle;
-    ``landmark_valid(x, (xl, yl))`` is nonzero where the landmark rows can be linearised.
+    ``landmark_valid(x, (xl, yl))`` is nonzero where the landmark rows can be linearised;
+    ``locate`` and ``orient`` (numpy, optional) invert the rows of one sample: without
+    ``locate`` no sample fixes a pose by itself.
     """
 
     dynamics: Callable[[ca.SX, ca.SX, ca.SX], ca.SX]
@@ -59,6 +88,8 @@ class EstimationModel:
     landmark: Callable[[ca.SX, ca.SX], ca.SX]
     wrapped: tuple[bool, bool, bool] = (True, False, True)
     landmark_valid: Callable[[ca.SX, ca.SX], ca.SX] = _always_valid
+    locate: Locate | None = None
+    orient: Orient | None = None
 
     def wrapped_rows(self, n_landmarks: int) -> tuple[bool, ...]:
         """Whether each row of the stacked measurement (9) is an angle."""
@@ -71,6 +102,8 @@ UNICYCLE = EstimationModel(
     landmark=landmark_measurement,
     wrapped=(True, False, True),
     landmark_valid=_landmark_far_enough,
+    locate=_unicycle_locate,
+    orient=_unicycle_orient,
 )
 
 
@@ -88,7 +121,8 @@ def linear_model(a: np.ndarray, b: np.ndarray) -> EstimationModel:
         dynamics=lambda x, u, dt: x + dt * (a @ x + b @ u),
         heading=lambda x: x[2],
         landmark=lambda x, landmark: x[:2] - landmark,
-        wrapped=(False, False, False))
+        wrapped=(False, False, False),
+        locate=lambda heading, landmark, rows: np.asarray(landmark) + np.asarray(rows))
 
 
 def dynamics_function(model: EstimationModel) -> ca.Function:

@@ -17,12 +17,23 @@ or drops and counts it (EKF, and the MHE beyond its window).  Times are kept as 
 nanoseconds and given to the estimator relative to the first sample, so no precision is
 lost to float seconds since 1970.
 
-``odometry/filtered`` is published after every processed sample, stamped with the time of
-the newest sample used, with the pose covariance (x, y, yaw) and, as twist, the command
-in effect.  A malformed message (PointCloud2 with missing fields, wrong sizes or an unknown
+``odometry/filtered`` is published after every processed sample once the estimator is
+localised (a sample has fixed the pose or confirmed the prior: a heading-only first sample
+leaves the position at the prior, which a controller must not act on), stamped with the
+time of the newest sample used, with the pose covariance (x, y, yaw) and, as twist, the
+command in effect.  A malformed message (PointCloud2 with missing fields, wrong sizes or an unknown
 landmark id; an Imu without orientation; a message without a stamp) is rejected with a
 throttled warning and counted; the estimate is untouched by it.  A non-finite cmd_vel is
 counted too, and taken as a stop, as the plant takes it.
+
+The estimator checks every sample itself (:mod:`p3at_nmpc.estimation.consistency`): a
+heading or landmark beyond its innovation gate is not fused and counts in
+``messages_rejected`` (its sample, once) and ``elements_gated``; a prior or an estimate
+grossly inconsistent with a sample is replaced by the pose that sample fixes, which is
+logged and counted in ``reinitialisations``.  So a node restarted mid-run publishes a
+right first estimate, not one pulled 0.2-0.4 m off by the mission's start pose.  A warning
+of the estimator (the MHE's possible actuator fault) is reported as WARN, held until the
+next publication of the diagnostics so that a short episode is not missed.
 """
 
 from __future__ import annotations
@@ -87,6 +98,9 @@ class EstimatorNode(ConfiguredNode):
         self._latest: int | None = None  # stamp of the estimate
         self.messages_rejected = 0
         self.points_skipped = 0
+        self._reinitialisations = 0
+        self._gated = 0
+        self._warning = ''  # the estimator's latest warning, held until published
         self.update_time = 0.0
         self.update_time_max = 0.0
         cmd_type = TwistStamped if shared.cmd_vel_stamped else Twist
@@ -112,12 +126,14 @@ class EstimatorNode(ConfiguredNode):
                                   f'far): {err}', throttle_duration_sec=5.0)
 
     def _on_cmd_vel(self, msg: Twist | TwistStamped) -> None:
-        """Record the command; a non-finite one is a stop, as the plant takes it."""
+        """Record the command clipped to (15), as the plant takes it; a non-finite one: stop."""
         try:
             u = command_from_twist(msg)
         except MessageError as err:
             self._reject('cmd_vel', err)
             u = np.zeros(2)
+        shared = self.config('shared')  # clipped before averaging: 1e308 * 1e9 ns is inf
+        u = np.clip(u, [shared.v_min, -shared.w_max], [shared.v_max, shared.w_max])
         stamped = isinstance(msg, TwistStamped) and (msg.header.stamp.sec or
                                                      msg.header.stamp.nanosec)
         insort(self._commands, (_nanoseconds(msg.header.stamp) if stamped else self._now(), u),
@@ -176,10 +192,32 @@ class EstimatorNode(ConfiguredNode):
         self.update_time = time.perf_counter() - start
         self.update_time_max = max(self.update_time_max, self.update_time)
         self._forget_commands()
-        if est.stats.measurements_dropped == dropped:
+        self._report(est)
+        if est.stats.measurements_dropped == dropped and est.localised:
             x, cov = est.estimate()
             v, w = self._mean_command(self._latest, self._latest + 1)  # in effect now
             self.odom_pub.publish(odometry_msg(_stamp(self._latest), x, cov, v, w))
+
+    def _report(self, est: Any) -> None:
+        """Log what the estimator's checks did with the sample; hold its warning."""
+        stats = est.stats
+        if stats.reinitialisations != self._reinitialisations:
+            self._reinitialisations = stats.reinitialisations
+            self.get_logger().warning(est.consistency.last_event)
+        if stats.measurements_gated != self._gated:
+            self._gated = stats.measurements_gated
+            self.get_logger().warning(
+                f'refused {stats.elements_gated} headings / landmarks so far: beyond the '
+                'innovation gate', throttle_duration_sec=5.0)
+        warning = est.warning
+        if warning and warning != self._warning:
+            self.get_logger().warning(warning, throttle_duration_sec=5.0)
+        self._warning = warning or self._warning
+
+    def publish_diagnostics(self) -> None:
+        """Publish the status, then forget a warning that has been published."""
+        super().publish_diagnostics()
+        self._warning = self.estimator.warning
 
     def _mean_command(self, start: int, stop: int) -> np.ndarray:
         """Average the held commands over [start, stop) ns (a stale one counts as zero)."""
@@ -219,11 +257,19 @@ class EstimatorNode(ConfiguredNode):
             level, message = WARN, 'waiting for sensors/heading and sensors/landmarks'
         elif self._now() - self._latest > _STALE * _NS:
             level, message = WARN, f'no sensor sample for more than {_STALE:g} s'
+        elif not self.estimator.localised:
+            level, message = WARN, ('not publishing: waiting for a sample that fixes the pose '
+                                    '(the heading and a landmark, or two landmarks)')
+        elif self._warning or self.estimator.warning:
+            level, message = WARN, self._warning or self.estimator.warning
         return level, message, {
             'update_time_ms': round(self.update_time * 1e3, 4),
             'update_time_ms_max': round(self.update_time_max * 1e3, 4),
             'measurements_used': stats.measurements_used,
-            'messages_rejected': self.messages_rejected + stats.measurements_dropped,
+            'messages_rejected': (self.messages_rejected + stats.measurements_dropped
+                                  + stats.measurements_gated),
             'measurements_dropped': stats.measurements_dropped,
             'elements_skipped': stats.elements_skipped + self.points_skipped,
+            'elements_gated': stats.elements_gated,
+            'reinitialisations': stats.reinitialisations,
             **self.estimator.diagnostics()}
