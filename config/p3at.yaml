@@ -82,6 +82,15 @@
 
 /**/ekf_estimator:
   ros__parameters:
+    # Innovation gate (robot_localization's rejection threshold): a heading (1 dof) or a
+    # landmark's range and bearing (2 dof) farther than this Mahalanobis distance from the
+    # prediction is not fused, and is counted in messages_rejected; 0: no gate.
+    innovation_gate: 10.0
+    # Chi-square (3 dof) gate of the estimate against the pose one sample fixes by itself,
+    # checked at the first sample (a restarted node's prior) and whenever the innovation gate
+    # refuses something: beyond it the estimator starts again from that pose, with the
+    # covariance of the sensor noise. 99.9 %: 16.27.
+    reinit_gate: 16.27
     # Floor of the motion-noise variances (14): P vanishes with the command; the floor keeps
     # the covariance of a standing robot definite [(m/s)^2, (rad/s)^2].
     control_variance_floor: 1.0e-8
@@ -93,13 +102,20 @@
 
 /**/mhe_estimator:
   ros__parameters:
+    # Innovation gate as for the EKF, but wider: the MHE's soft control bounds explain an
+    # actuator fault (a stuck drive reaches 13 sigma before it is detected) that the EKF can
+    # only refuse; 0: no gate.
+    innovation_gate: 20.0
+    # As for the EKF: 99.9 % (3 dof).
+    reinit_gate: 16.27
     # Estimation window T_E [s] (Table I: 1.0): N = T_E / dt intervals.
     window: 1.0
-    # rti: one Gauss-Newton QP per sample (real-time iteration); ipopt | fatrop: every
-    # window solved to convergence (a reference, slower).
+    # rti: one Gauss-Newton step per sample (real-time iteration, a Kalman smoother pass);
+    # ipopt | fatrop: every window solved to convergence (a reference, slower).
     solver: rti
-    # The real controls are bounded to u_cmd +- c sigma(14), the noise's reach (not the
-    # command bounds (15), which the noisy real controls may exceed): c.
+    # The noise's reach c: beyond u_cmd +- c sigma(14) a real control's cost grows linearly
+    # (a soft bound; not the command bounds (15), which the noisy real controls may exceed).
+    # Half the window beyond it reports WARN 'possible actuator fault' and adapts the noise.
     control_bound_sigmas: 5.0
     # Floor of the motion-noise variances (14), keeps P^-1 in the cost (20) finite.
     control_variance_floor: 1.0e-8
@@ -110,8 +126,15 @@
 /**/nmpc_controller:
   ros__parameters:
     # No odometry yet, or none for this long: command zero velocity [s]. The trajectory
-    # clock starts when the first valid odometry arrives.
+    # clock starts when the first valid odometry arrives, and stands still while the
+    # controller holds the robot for a fault (stale odometry, infeasible avoidance, ...).
     odom_timeout: 0.5
+    # Tracking error: the estimate's distance from the nominal reference. Above the first
+    # bound for tracking_error_time: WARN; above the second: ERROR and zero velocity until
+    # it is back below the first [m, m, s]; 0 turns a bound off.
+    tracking_error_warn: 0.5
+    tracking_error_stop: 1.0
+    tracking_error_time: 3.0
     # Prediction horizon T_H = horizon_steps * horizon_dt: the paper's real robot used
     # N = 20 intervals of 0.25 s (5 s). The shooting grid is independent of the control
     # period dt; the warm start is shifted by interpolation.
@@ -140,11 +163,21 @@
     # within this margin beyond r_o (1 + eps) [m]; 0 turns it off. Keeps short horizons
     # from stalling in front of an obstacle.
     commit_margin: 0.2
+    # A solution whose slack exceeds what the back-off absorbs (1 - 1/(1 + eps)^2) runs into
+    # the obstacle: if within this time it would take the robot into an inflated obstacle
+    # (or deeper into one it is in), command zero velocity (status infeasible, ERROR) [s].
+    # Farther infeasibilities are re-planned; the first shooting interval is always checked.
+    avoidance_lookahead: 0.5
 
 /**/dfl_controller:
   ros__parameters:
     # As for the NMPC [s].
     odom_timeout: 0.5
+    # As for the NMPC: WARN, then ERROR and stop, when the tracking error stays above these
+    # bounds for tracking_error_time [m, m, s].
+    tracking_error_warn: 0.5
+    tracking_error_stop: 1.0
+    tracking_error_time: 3.0
     # Proportional and derivative gains of (24) (paper: 1.5 and 0.7).
     kp: 1.5
     kd: 0.7

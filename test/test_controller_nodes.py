@@ -9,8 +9,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry, Path as PathMsg
 import numpy as np
-from p3at_nmpc.config import from_values, SharedConfig
+from p3at_nmpc.config import ConfigError, from_values, SharedConfig
 from p3at_nmpc.control.nmpc import NmpcConfig, NmpcController
+from p3at_nmpc.control.supervision import TrackingMonitor, TrajectoryClock
 from p3at_nmpc.launcher import NodeGroup, NodeSpec
 from p3at_nmpc.ros.conversions import odometry_msg, pose_from_odometry, stamp_to_seconds
 from p3at_nmpc.yaml_config import load_parameters
@@ -136,20 +137,23 @@ def test_without_odometry_the_node_commands_zero(tmp_path):
 
 
 class InProcess:
-    """An NMPC node and a probe in this process, spun by one executor."""
+    """A controller node (the NMPC's by default) and a probe in this process, one executor."""
 
-    def __init__(self, **parameters) -> None:
-        from p3at_nmpc.ros.nmpc_node import NmpcNode
+    def __init__(self, node_class: type | None = None, **parameters) -> None:
+        if node_class is None:
+            from p3at_nmpc.ros.nmpc_node import NmpcNode as node_class
         self.probe = Probe('test_probe_inprocess')
-        self.node = NmpcNode(parameter_overrides=[Parameter(k, value=v)
-                                                  for k, v in parameters.items()])
+        self.node = node_class(parameter_overrides=[Parameter(k, value=v)
+                                                    for k, v in parameters.items()])
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
         self.executor.add_node(self.probe.node)
         self.probe.subscribe('cmd_vel', Twist)
+        self.probe.subscribe('reference/current', Odometry)
         self.probe.subscribe('/diagnostics', DiagnosticArray)
         self.odom = self.probe.publisher('odometry/filtered', Odometry)
         self.publishing = True
+        self.pose = np.array([2.3, 0.0, 1.77])
 
     def spin_until(self, predicate, timeout: float) -> bool:
         deadline = time.monotonic() + timeout
@@ -160,7 +164,7 @@ class InProcess:
             if self.publishing and time.monotonic() - last > 0.05:
                 last = time.monotonic()
                 stamp = self.node.get_clock().now().to_msg()
-                self.odom.publish(odometry_msg(stamp, np.array([2.3, 0.0, 1.77]), np.eye(3)))
+                self.odom.publish(odometry_msg(stamp, self.pose, np.eye(3)))
             self.executor.spin_once(timeout_sec=0.01)
         return predicate()
 
@@ -238,3 +242,167 @@ def test_obstacles_change_at_run_time(inprocess):
     assert not node.set_parameters([Parameter('horizon_steps', value=30)])[0].successful
     assert node.set_parameters([Parameter('commit_margin', value=0.1)])[0].successful
     assert node.controller.config.commit_margin == 0.1
+
+
+def test_the_trajectory_clock_stands_still_while_held():
+    clock = TrajectoryClock()
+    assert not clock.started and clock.time(5.0) == 0.0
+    clock.hold(1.0)  # nothing to hold before the start
+    clock.start(2.0)
+    assert clock.run(2.5) == pytest.approx(0.5)
+    clock.hold(3.0)
+    clock.hold(3.5)  # held already: from 3.0
+    assert clock.holding and clock.time(10.0) == pytest.approx(1.0)
+    assert clock.run(10.0) == pytest.approx(1.0)  # resumes where it stopped
+    assert not clock.holding and clock.time(10.5) == pytest.approx(1.5)
+    assert clock.held == pytest.approx(7.0)
+
+
+def test_the_tracking_monitor_warns_then_stops_then_lets_go():
+    monitor = TrackingMonitor(NmpcConfig(tracking_error_warn=0.5, tracking_error_stop=1.0,
+                                         tracking_error_time=3.0))
+    for k in range(31):  # 0.8 m for 3 s: a warning, no stop
+        monitor.update(0.8, 0.1 * k)
+        assert monitor.warning == (k >= 30) and not monitor.stopped
+    monitor.update(0.4, 3.2)  # below: the timer starts again
+    assert not monitor.warning
+    for k in range(31):
+        monitor.update(1.2, 4.0 + 0.1 * k)
+    assert monitor.stopped and monitor.warning and 'stopped' in monitor.describe()
+    monitor.update(0.7, 8.0)  # below the stop bound, above the warning bound: still stopped
+    assert monitor.stopped
+    monitor.update(0.45, 8.1)  # below the warning bound: it lets go
+    assert not monitor.stopped and monitor.describe() == ''
+    monitor.config = NmpcConfig(tracking_error_stop=0.0)  # off
+    for k in range(40):
+        monitor.update(5.0, 9.0 + 0.1 * k)
+    assert not monitor.stopped and monitor.warning
+
+
+def test_the_stop_bound_below_the_warning_bound_is_refused():
+    with pytest.raises(ConfigError, match='tracking_error_stop'):
+        NmpcConfig(tracking_error_warn=1.0, tracking_error_stop=0.5)
+    NmpcConfig(tracking_error_warn=1.0, tracking_error_stop=0.0)  # off: fine
+
+
+@pytest.fixture(params=['nmpc', 'dfl'])
+def either_node(request):
+    if not rclpy.ok():
+        rclpy.init()
+    from p3at_nmpc.ros.dfl_node import DflNode
+    from p3at_nmpc.ros.nmpc_node import NmpcNode
+    harness = InProcess(NmpcNode if request.param == 'nmpc' else DflNode)
+    yield harness
+    harness.close()
+
+
+def test_the_trajectory_clock_stands_still_while_odometry_is_stale(either_node):
+    # No odometry for 1.5 s: the robot is stopped, and the reference must wait for it, not
+    # run 0.75 m on (it would then sprint to catch up).
+    h = either_node
+    node = h.node
+    assert h.spin_until(lambda: node._info is not None and node.loop.clock.time(
+        node._elapsed(node.get_clock().now())) > 1.0, 20.0)
+    h.publishing = False
+    stale = time.monotonic()
+    assert h.spin_until(lambda: 'old' in node.diagnostic_values()[1], 3.0)
+    frozen = node.loop.clock.time(node._elapsed(node.get_clock().now()))
+    before = len(h.probe.messages['reference/current'])
+    h.spin_until(lambda: time.monotonic() > stale + 1.5, 3.0)
+    assert node.loop.clock.holding
+    assert node.loop.clock.time(node._elapsed(node.get_clock().now())) == frozen
+    last = pose_from_odometry(h.probe.messages['reference/current'][-1])[0]
+    assert len(h.probe.messages['reference/current']) == before  # nothing while stopped
+    h.publishing = True
+    assert h.spin_until(lambda: len(h.probe.messages['reference/current']) > before, 3.0)
+    resumed = pose_from_odometry(h.probe.messages['reference/current'][before])[0]
+    # It resumes where it stopped: the reference moved at most one control period further.
+    assert np.hypot(*(resumed[:2] - last[:2])) < 0.5 * 0.15
+    assert node.loop.clock.held > 1.0
+    assert node.diagnostic_values()[0] == DiagnosticStatus.OK
+
+
+def test_an_obstacle_on_the_estimate_is_an_error_until_the_next_publication(inprocess):
+    h = inprocess
+    node = h.node
+    assert h.spin_until(lambda: node._info is not None and node._info.status == 'ok', 20.0)
+    node.timer.cancel()  # from here on the test runs the control steps itself
+    x, y = h.pose[:2]
+    here = [Parameter('obstacles.x', value=[float(x)]), Parameter('obstacles.y', value=[float(y)]),
+            Parameter('obstacles.radius', value=[0.8])]
+    assert node.set_parameters_atomically(here).successful
+    node._on_timer()
+    level, message, values = node.diagnostic_values()
+    assert level == DiagnosticStatus.ERROR and 'inside an obstacle' in message, message
+    assert values['estimate_clearance_m'] == pytest.approx(-0.8, abs=1e-3)
+    assert values['max_slack'] > 0.5 and values['status'] == 'ok'
+    away = [Parameter('obstacles.x', value=[10.0]), Parameter('obstacles.y', value=[10.0]),
+            Parameter('obstacles.radius', value=[0.3])]
+    assert node.set_parameters_atomically(away).successful
+    node._on_timer()  # one good step does not hide the bad one before the publication ...
+    level, message, values = node.diagnostic_values()
+    assert level == DiagnosticStatus.ERROR and values['estimate_clearance_m'] < 0.0
+    assert values['max_slack'] > 0.5
+    node.publish_diagnostics()  # ... which starts the figures afresh
+    assert h.spin_until(lambda: (latest_status(h.probe, 'nmpc_controller') or
+                                 DiagnosticStatus()).level == DiagnosticStatus.ERROR, 5.0)
+    node._on_timer()
+    level, message, values = node.diagnostic_values()
+    assert level == DiagnosticStatus.OK and values['max_slack'] == 0.0
+    assert values['estimate_clearance_m'] > 10.0
+
+
+def test_boxed_in_the_node_stops_and_reports_an_error(inprocess):
+    h = inprocess
+    node = h.node
+    assert h.spin_until(lambda: node._info is not None and node._info.status == 'ok', 20.0)
+    node.timer.cancel()
+    x, y, theta = h.pose
+    angles = theta + np.arange(4) * np.pi / 2
+    ring = [Parameter('obstacles.x', value=(x + np.cos(angles)).tolist()),
+            Parameter('obstacles.y', value=(y + np.sin(angles)).tolist()),
+            Parameter('obstacles.radius', value=[0.8] * 4)]
+    assert node.set_parameters_atomically(ring).successful
+    h.spin_until(lambda: False, 0.3)  # deliver the commands published before
+    h.probe.messages['cmd_vel'].clear()
+    for _ in range(3):
+        node._on_timer()
+    level, message, values = node.diagnostic_values()
+    assert level == DiagnosticStatus.ERROR and 'avoidance infeasible: stopped' in message
+    assert values['status'] == 'infeasible' and values['infeasible_steps'] == 3
+    assert values['estimate_clearance_m'] == pytest.approx(0.2, abs=1e-6)
+    assert node.loop.clock.holding
+    assert h.spin_until(lambda: len(h.probe.messages['cmd_vel']) >= 3, 3.0)
+    assert all(m.linear.x == 0.0 and m.angular.z == 0.0 for m in h.probe.messages['cmd_vel'])
+
+
+def test_a_lasting_tracking_error_warns_then_stops(tmp_path):
+    # The harness holds the pose still while the reference runs away from it: the error
+    # grows at about 0.5 m/s from 0.3 m (bounds and time made small to keep the test short).
+    if not rclpy.ok():
+        rclpy.init()
+    h = InProcess(tracking_error_warn=0.4, tracking_error_stop=0.8, tracking_error_time=0.5)
+    try:
+        node = h.node
+
+        def level() -> tuple[int, str]:
+            return node.diagnostic_values()[:2]
+
+        assert h.spin_until(lambda: 'above tracking_error_warn' in level()[1], 20.0)
+        assert level()[0] == DiagnosticStatus.WARN
+        assert h.spin_until(lambda: level()[0] == DiagnosticStatus.ERROR, 5.0)
+        assert 'stopped' in level()[1]
+        error = node.diagnostic_values()[2]['tracking_error_m']
+        assert 0.8 < error < 1.2
+        h.probe.messages['cmd_vel'].clear()
+        h.spin_until(lambda: len(h.probe.messages['cmd_vel']) >= 5, 3.0)
+        assert all(m.linear.x == 0.0 and m.angular.z == 0.0 for m in h.probe.messages['cmd_vel'])
+        assert node.diagnostic_values()[2]['tracking_error_m'] == pytest.approx(error, abs=1e-3)
+        # The operator lets it drive on.
+        assert node.set_parameters([Parameter('tracking_error_stop', value=0.0)])[0].successful
+        h.probe.messages['cmd_vel'].clear()
+        assert h.spin_until(lambda: any(m.linear.x > 0.0 for m in h.probe.messages['cmd_vel']),
+                            3.0)
+        assert level()[0] == DiagnosticStatus.WARN
+    finally:
+        h.close()

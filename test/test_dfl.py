@@ -5,9 +5,10 @@ from hypothesis import strategies as st
 import numpy as np
 from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.control.dfl import DflConfig, DflController
+from p3at_nmpc.control.supervision import SupervisedController
 from p3at_nmpc.interfaces import Controller
 from p3at_nmpc.obstacles import Obstacle, plan_detour
-from p3at_nmpc.simulation import Simulation
+from p3at_nmpc.simulation import Simulation, TrueState
 from p3at_nmpc.trajectory import Circle
 import pytest
 
@@ -153,3 +154,38 @@ def test_bad_pose_gives_zero_velocity():
         u, info = controller.compute(np.array(pose), t)
         np.testing.assert_array_equal(u, [0.0, 0.0])
         assert info.status == 'invalid_input'
+
+
+class Dropout(TrueState):
+    """The true state, except NaN (no estimate) from ``start`` for ``length`` seconds."""
+
+    def __init__(self, plant, start: float = 5.0, length: float = 2.0) -> None:
+        super().__init__(plant)
+        self.window = (start, start + length)
+
+    def estimate(self):
+        x, P = super().estimate()
+        if self.window[0] <= self.plant.t < self.window[1]:
+            x = np.full(3, np.nan)
+        return x, P
+
+
+def test_the_reference_waits_while_there_is_no_estimate():
+    # No estimate for 2 s: the DFL answers zero velocity (invalid_input).  The supervised
+    # loop's trajectory clock stands still meanwhile, so the robot resumes at the reference
+    # speed; the bare controller's reference ran 1 m on and it sprints after it.
+    shared = SharedConfig(**NO_OBSTACLES)
+    config = DflConfig()
+    results = {}
+    for supervised in (False, True):
+        controller = DflController.from_shared(config, shared)
+        loop = SupervisedController(controller, config) if supervised else controller
+        results[supervised] = Simulation(shared, loop, Dropout, duration=15.0).run()
+    held, bare = results[True], results[False]
+    gap = np.isnan(held.x_hat[:, 0])
+    assert gap.sum() == 20 and set(np.array(held.status)[gap]) == {'invalid_input'}
+    assert np.all(held.u[gap] == 0.0) and np.all(bare.u[gap] == 0.0)
+    after = held.t > held.t[gap][-1]
+    assert held.tracking_error()[after].max() < 0.1  # it continues where it stopped
+    assert held.u[after, 0].max() < 0.6
+    assert bare.tracking_error()[after].max() > 0.9 and bare.u[after, 0].max() > 1.0

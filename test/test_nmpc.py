@@ -2,16 +2,19 @@
 
 import numpy as np
 from p3at_nmpc.config import SharedConfig
+from p3at_nmpc.control.avoidance import AvoidanceCheck, backoff_slack
 from p3at_nmpc.control.converged import ConvergedSolver
 from p3at_nmpc.control.nmpc import NmpcConfig, NmpcController
 from p3at_nmpc.control.ocp import obstacle_slots, OcpSpec, TrackingOcp
 from p3at_nmpc.control.rti import build_rti
+from p3at_nmpc.control.supervision import SupervisedController
 from p3at_nmpc.control.warmstart import PlanShift, SideCommitment
 from p3at_nmpc.fastcall import BufferedFunction
 from p3at_nmpc.interfaces import Controller
 from p3at_nmpc.obstacles import Obstacle
+from p3at_nmpc.plant import PlantConfig
 from p3at_nmpc.simulation import Simulation
-from p3at_nmpc.trajectory import Circle
+from p3at_nmpc.trajectory import Circle, make_trajectory
 import pytest
 
 #: The paper's real-robot OCP (section IV.C) with two obstacle slots.
@@ -183,6 +186,7 @@ def passes_obstacle(result, shared: SharedConfig, settled: float) -> None:
     assert result.collisions == 0
     assert result.clearance.min() > 0.0  # every integration sub-step, not only the nodes
     assert np.all(result.max_slack < 1e-6)
+    assert 'infeasible' not in result.status  # zero slack: the check never trips
     passing = result.after(10.0) & (result.t < 16.0)
     assert result.u[passing, 0].min() > 0.2  # no stop in front of it
     between = result.after(20.0) & (result.t < 30.0)
@@ -290,3 +294,187 @@ def test_converged_solvers_agree_with_the_iterated_rti(solver):
     for _ in range(30):  # the same sample, iterated: the RTI converges to the same solution
         u_r, _ = rti.compute(x, 0.0)
     np.testing.assert_allclose(u_r, u_c, atol=1e-5)
+
+
+#: The shipped obstacle moved out of the way: the avoidance tests place their own.
+AWAY = {'obstacles_x': (10.0,), 'obstacles_y': (10.0,), 'obstacles_radius': (0.3,)}
+BACKOFF = backoff_slack(0.1)  # the slack that a 10 % back-off absorbs: 0.174
+
+
+def place(obstacles, k: int):
+    """Return an ``on_step`` that gives plant and controller ``obstacles(state)`` at step k."""
+    def on_step(step, s):
+        if step == k:
+            placed = tuple(obstacles(s.plant.state))
+            s.controller.set_obstacles(placed)
+            s.plant.set_obstacles(placed)
+    return on_step
+
+
+def ring(state, radius: float = 0.8, distance: float = 1.0):
+    """Four overlapping obstacles round the robot, 0.12 m beyond their back-off."""
+    x, y, theta = state
+    return [Obstacle(x + distance * np.cos(a), y + distance * np.sin(a), radius, 0.1)
+            for a in theta + np.arange(4) * np.pi / 2]
+
+
+def test_backoff_slack_is_where_the_plan_reaches_the_real_obstacle():
+    assert BACKOFF == pytest.approx(0.1736, abs=1e-4)
+    # (19) with S = S_bar keeps the nodes exactly on the real radius.
+    o = Obstacle(0.0, 0.0, 0.8, 0.1)
+    assert o.inflated_radius * np.sqrt(1.0 - BACKOFF) == pytest.approx(o.radius)
+
+
+@pytest.mark.parametrize('seed', [1, 2])
+def test_boxed_in_the_robot_stops_outside_every_obstacle(seed):
+    # Four overlapping obstacles appear round the robot at t = 3 s: avoidance is infeasible
+    # for the RTI (without the check its plan runs through the ring with a slack of about
+    # 0.55 and the robot drives 0.19 m deep into an obstacle).
+    shared = SharedConfig(seed=seed, **AWAY)
+    controller = NmpcController.from_shared(NmpcConfig(), shared)
+    k = 30
+    result = Simulation(shared, controller, duration=8.0).run(place(ring, k))
+    after = result.t >= result.t[k]
+    assert result.collisions == 0
+    # Every integration sub-step of the plant stays outside, the back-off still between.
+    assert result.clearance[after].min() > 0.1 * 0.8
+    assert set(result.status[k:]) == {'infeasible'}  # from the first sample on
+    assert np.all(result.u[k:] == 0.0)
+    assert np.hypot(*(result.x_true[-1, :2] - result.x_true[k, :2])) < 1e-9
+    assert np.all(result.max_slack[k:] > BACKOFF)  # it is the slack that says so
+    blocked = controller.blocked
+    assert blocked is not None and blocked.slack > blocked.backoff == pytest.approx(BACKOFF)
+    assert 'slack' in blocked.describe() and blocked.ahead <= 0.5 + 1e-9  # the lookahead
+    # The obstacles go: the plan needs no slack and the robot drives on.
+    controller.set_obstacles(())
+    u, info = controller.compute(result.x_true[-1], result.t[-1] + shared.dt)
+    assert info.status == 'ok' and u[0] > 0.1 and controller.blocked is None
+
+
+@pytest.mark.parametrize('seed', [1, 2, 3])
+def test_an_obstacle_on_the_robot_lets_it_drive_out(seed):
+    # The robot is inside already: the slack is its way out, so the check must not stop it.
+    shared = SharedConfig(seed=seed, **AWAY)
+    controller = NmpcController.from_shared(NmpcConfig(), shared)
+    k = 30
+    result = Simulation(shared, controller, duration=6.0).run(
+        place(lambda state: [Obstacle(state[0], state[1], 0.8, 0.1)], k))
+    assert 'infeasible' not in result.status
+    assert result.max_slack[k] > BACKOFF  # the slack absorbed a violation beyond the back-off
+    out = np.flatnonzero(result.clearance[k:] > 0.08)  # outside the inflated obstacle
+    assert len(out) and result.t[k + out[0]] - result.t[k] < 1.5
+    assert result.clearance[k + out[0]:].min() > 0.0  # and it stays out
+
+
+def test_an_obstacle_appearing_ahead_does_not_stop_the_robot():
+    # An obstacle appears on the path 2 s ahead: the warm start runs through it, so the first
+    # solutions take a slack beyond the back-off until the RTI has pushed the plan round.
+    # The relaxed part of the plan is seconds ahead: the robot drives on and passes.
+    shared = SharedConfig(**AWAY)
+    k = 30
+    r = make_trajectory(shared)(k * shared.dt + 2.0)
+    obstacle = [Obstacle(float(r.x), float(r.y), 0.5, 0.1)]
+    runs = {}
+    for lookahead in (0.5, 5.0):
+        controller = NmpcController.from_shared(
+            NmpcConfig(avoidance_lookahead=lookahead), shared)
+        runs[lookahead] = Simulation(shared, controller, duration=15.0).run(
+            place(lambda state: obstacle, k))
+    result = runs[0.5]
+    assert result.max_slack[k] > BACKOFF  # the check is exercised
+    assert 'infeasible' not in result.status
+    assert result.collisions == 0 and result.clearance.min() > 0.0
+    travelled = np.hypot(*np.diff(result.x_true[k:k + 60, :2], axis=0).T).sum()
+    assert travelled > 2.5  # 6 s at the reference's 0.5 m/s: no stop in front of it
+    assert result.tracking_error()[-20:].max() < 0.1  # and back on the reference beyond it
+    # Checking the whole horizon instead would stop it, for nothing.
+    assert 'infeasible' in runs[5.0].status
+
+
+def test_the_check_stops_a_plan_going_deeper_not_one_driving_out():
+    check = AvoidanceCheck(horizon_dt=0.25, lookahead=0.5)
+    check.set_obstacles([Obstacle(0.0, 0.0, 0.8, 0.1)])  # inflated radius 0.88
+    slack = np.array([0.5])
+
+    def plan(x0, v):
+        t = 0.25 * np.arange(21)
+        X = np.column_stack([x0[0] + v * t * np.cos(x0[2]), x0[1] + v * t * np.sin(x0[2]),
+                             np.full(21, x0[2])])
+        return X, np.tile([v, 0.0], (20, 1))
+
+    outside = np.array([-1.0, 0.0, 0.0])  # 0.12 m from the inflated radius, heading in
+    assert check.blocked(outside, *plan(outside, 1.0), slack) is not None
+    assert check.blocked(outside, *plan(outside, 1.0), np.array([0.17])) is None  # absorbed
+    away = np.array([-1.0, 0.0, np.pi])
+    assert check.blocked(away, *plan(away, 1.0), slack) is None
+    far = np.array([-3.0, 0.0, 0.0])  # 2.12 m out at 1 m/s: it enters after 2 s, not 0.5 s
+    assert check.blocked(far, *plan(far, 1.0), slack) is None
+    inside = np.array([-0.3, 0.0, np.pi])  # 0.58 m deep, driving out
+    assert check.blocked(inside, *plan(inside, 1.0), slack) is None
+    deeper = np.array([-0.3, 0.0, 0.0])  # driving towards the centre
+    blocked = check.blocked(deeper, *plan(deeper, 1.0), slack)
+    assert blocked is not None and blocked.index == 0 and blocked.ahead == pytest.approx(1 / 32)
+
+
+def test_the_reference_waits_while_the_robot_is_boxed_in():
+    # Boxed in for 3 s, then the obstacles go.  The trajectory clock of the supervised loop
+    # (the nodes' loop) stands still while the controller stops the robot, so it resumes at
+    # the reference speed; the bare controller's reference ran 1.4 m on and it sprints.
+    shared = SharedConfig(**AWAY)
+    config = NmpcConfig()
+    results = {}
+    for supervised in (False, True):
+        controller = NmpcController.from_shared(config, shared)
+        loop = SupervisedController(controller, config) if supervised else controller
+
+        def on_step(k, s):
+            place(ring, 30)(k, s)
+            if k == 60:
+                s.controller.set_obstacles(())
+                s.plant.set_obstacles(())
+
+        results[supervised] = Simulation(shared, loop, duration=12.0).run(on_step)
+    held, bare = results[True], results[False]
+    assert set(held.status[30:60]) == set(bare.status[30:60]) == {'infeasible'}
+    np.testing.assert_array_equal(held.reference[31:60], held.reference[30:59])  # it waits
+    assert np.hypot(*(bare.reference[59, :2] - bare.reference[30, :2])) > 1.0
+    assert held.u[60:, 0].max() < 0.6 and held.tracking_error()[60:].max() < 0.1
+    assert bare.u[60:, 0].max() > 1.5  # the sprint the clock avoids
+
+
+@pytest.mark.parametrize('fault, scale, stops', [('slipping', (0.7, 0.7), False),
+                                                 ('failing', (0.2, 1.0), True)])
+def test_an_actuator_fault_beyond_compensation_stops_the_loop(fault, scale, stops):
+    # The drive gives 0.2 x the commanded v (top speed 0.4 m/s, below vr): the NMPC falls
+    # 1.3-1.5 m behind, cutting inside the circle.  The loop stops once the error has stayed
+    # above tracking_error_stop (1 m) for tracking_error_time (3 s), and the clock stands
+    # still.  Slipping wheels (0.7 x) leave a steady 0.2 m lag: tracking, no warning.
+    shared = SharedConfig(**AWAY)
+    config = NmpcConfig()
+    loop = SupervisedController(NmpcController.from_shared(config, shared), config)
+    k = 30
+
+    def on_step(step, s):
+        if step == k:
+            s.plant.config = PlantConfig(actuator_scale=scale)
+
+    result = Simulation(shared, loop, duration=15.0).run(on_step)
+    error = result.tracking_error()
+    assert result.collisions == 0
+    if not stops:
+        assert error[result.after(8.0)].max() < 0.35
+        assert not loop.tracking.stopped and not loop.tracking.warning
+        return
+    zero = np.all(result.u == 0.0, axis=1)
+    stop = k + int(np.argmax(zero[k:]))
+    assert zero[stop:].all()  # it stays stopped
+    after = result.t[stop] - result.t[k]
+    assert 4.0 < after < 8.0  # measured 6.4 s
+    over = error[k:stop] > config.tracking_error_stop
+    assert over[-int(round(config.tracking_error_time / shared.dt)):].all()
+    assert loop.tracking.stopped and 'stopped' in loop.tracking.describe()
+    np.testing.assert_array_equal(result.reference[stop + 1:], result.reference[stop:-1])
+    # Switching the stop off lets it drive on.
+    loop.update_config(NmpcConfig(tracking_error_stop=0.0))
+    u, _ = loop.compute(result.x_true[-1], result.t[-1] + shared.dt)
+    assert u[0] > 0.5 and not loop.tracking.stopped

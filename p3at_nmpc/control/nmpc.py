@@ -31,6 +31,17 @@ number of consecutive fallback samples.  A non-finite pose or time, or one out o
 (:func:`.guards.valid_input`), is answered with zero velocity and the status
 ``invalid_input``.  :meth:`NmpcController.inject_failure` is the test hook: it poisons the
 next solver inputs with a NaN, so the real detection runs.
+
+Infeasible avoidance.  A solution whose slack of (19) exceeds what an obstacle's back-off
+absorbs (``1 - 1/(1 + eps)^2``, 0.174 for eps = 0.1) runs the plan into the real obstacle.
+When that plan would take the robot into an inflated obstacle (or deeper into one it is
+already in) within ``avoidance_lookahead`` seconds, the controller commands zero velocity
+with the status ``infeasible`` and says why in :attr:`NmpcController.blocked`
+(:mod:`.avoidance`: why a far infeasibility does not stop the robot, and why an obstacle
+that appears on the robot still lets it drive out).  The plan is kept as the next warm start,
+so that the robot drives on as soon as a solution needs no more slack (the obstacles moved);
+boxed in, it stands.  With avoidance feasible the slack is 0 and the check costs one look
+at the slacks (about 1 us).
 """
 
 from __future__ import annotations
@@ -42,6 +53,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from .avoidance import AvoidanceCheck, Blocked
 from .codegen import Compiled, compiled
 from .converged import ConvergedSolver
 from .guards import MAX_TIME, valid_input
@@ -95,6 +107,11 @@ class NmpcConfig(LoopConfig):
     commit_margin: float = param(
         0.2, 'commit warm-start nodes heading into an obstacle to one side within this '
         'distance beyond r_o (1 + eps) [m]; 0: off', lo=0.0, hi=10.0)
+    avoidance_lookahead: float = param(
+        0.5, 'a plan whose slack of (19) exceeds what the back-off absorbs stops the robot '
+        '(status infeasible) if within this time it takes the robot into an inflated '
+        'obstacle, or deeper into one [s]; the first shooting interval is always checked',
+        lo=0.0, hi=1000.0)
 
 
 class NmpcController:
@@ -143,6 +160,9 @@ class NmpcController:
         self._offsets = spec.horizon_dt * np.arange(n + 1)
         self._shift = PlanShift(n, spec.horizon_dt)
         self._commit = SideCommitment(config.commit_margin)
+        self._avoidance = AvoidanceCheck(spec.horizon_dt, config.avoidance_lookahead)
+        #: Why the last sample stopped the robot (status ``infeasible``), or None.
+        self.blocked: Blocked | None = None
         self._inject = 0
         self.obstacles: tuple[Obstacle, ...] = ()
         self.set_obstacles(obstacles)
@@ -165,6 +185,7 @@ class NmpcController:
         self._slots[:] = obstacle_slots(obstacles, self.config.max_obstacles)
         self.obstacles = tuple(obstacles)
         self._commit.set_obstacles(self._slots)
+        self._avoidance.set_obstacles(self.obstacles)
 
     def update_config(self, config: NmpcConfig) -> None:
         """
@@ -179,6 +200,7 @@ class NmpcController:
             raise ValueError(f'{", ".join(changed)} cannot change without rebuilding')
         self.config = config
         self._commit.margin = config.commit_margin
+        self._avoidance.lookahead = config.avoidance_lookahead
 
     def summary(self) -> str:
         """One line for the log: solver, backend, horizon."""
@@ -191,6 +213,7 @@ class NmpcController:
         """Forget the plan: the next sample starts cold, from the reference."""
         self._has_plan = False
         self._fallback = 0
+        self.blocked = None
         self._commit.reset()
         if self._converged is not None:
             self._converged.reset()
@@ -220,12 +243,16 @@ class NmpcController:
         shifted_u = self._U[0].tolist()
         self._x0[:] = x_hat
         status, iterations = self._solve()
+        self.blocked = None
         if status == 'ok':
             self._fallback = 0
             self._has_plan = True
             self._plan[:] = self._arg[self.ocp.n_p:]
             self._plan_t = t
             v, w = self._U[0].tolist()
+            self.blocked = self._avoidance.blocked(x_hat, self._X, self._U, self._S)
+            if self.blocked is not None:
+                status, v, w = 'infeasible', 0.0, 0.0
         else:
             self._fallback += 1
             if self._fallback <= self.config.max_fallback_steps and self._has_plan:
@@ -241,6 +268,19 @@ class NmpcController:
                            reference=reference)
         info.solve_time = time.perf_counter() - start
         return u, info
+
+    def slack_beyond_backoff(self) -> tuple[float, float, int]:
+        """
+        Return the last solve's slack that exceeds its obstacle's back-off most.
+
+        As ``(S_i, S_bar_i, i)``, ``S_bar_i = 1 - 1/(1 + eps_i)^2`` the slack that the
+        back-off absorbs (:mod:`.avoidance`): ``S_i > S_bar_i`` means the plan entered obstacle
+        ``i``.  ``(0.0, 0.0, -1)`` without obstacles.
+        """
+        excess, i = self._avoidance.excess(self._S)
+        if i < 0:
+            return 0.0, 0.0, -1
+        return float(self._S[i]), float(self._avoidance.backoff[i]), i
 
     def _reference_at(self, t: float) -> np.ndarray:
         """Return the nominal reference [xr, yr, thr, vr, wr] at ``t`` (zeros if ``t`` is bad)."""
