@@ -55,7 +55,10 @@ import numpy as np
 from ..obstacles import Obstacle
 
 __all__ = ['AvoidanceCheck', 'Blocked', 'backoff_slack', 'DEPTH_TOLERANCE',
-           'SLACK_TOLERANCE']
+           'RELEASE_SAMPLES', 'SLACK_TOLERANCE']
+
+#: Feasible plans in a row before a robot stopped for infeasible avoidance moves again.
+RELEASE_SAMPLES = 10
 
 #: Slack below this beyond ``S_bar`` is solver round-off, not a relaxed constraint.
 SLACK_TOLERANCE = 1e-6

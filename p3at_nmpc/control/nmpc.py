@@ -53,7 +53,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .avoidance import AvoidanceCheck, Blocked
+from .avoidance import AvoidanceCheck, Blocked, RELEASE_SAMPLES
 from .codegen import Compiled, compiled
 from .converged import ConvergedSolver
 from .guards import MAX_TIME, valid_input
@@ -163,6 +163,8 @@ class NmpcController:
         self._avoidance = AvoidanceCheck(spec.horizon_dt, config.avoidance_lookahead)
         #: Why the last sample stopped the robot (status ``infeasible``), or None.
         self.blocked: Blocked | None = None
+        self._last_block: Blocked | None = None
+        self._feasible_run = 0
         self._inject = 0
         self.obstacles: tuple[Obstacle, ...] = ()
         self.set_obstacles(obstacles)
@@ -186,6 +188,7 @@ class NmpcController:
         self.obstacles = tuple(obstacles)
         self._commit.set_obstacles(self._slots)
         self._avoidance.set_obstacles(self.obstacles)
+        self._last_block = None  # new obstacles: judge avoidance afresh
 
     def update_config(self, config: NmpcConfig) -> None:
         """
@@ -214,6 +217,7 @@ class NmpcController:
         self._has_plan = False
         self._fallback = 0
         self.blocked = None
+        self._last_block = None
         self._commit.reset()
         if self._converged is not None:
             self._converged.reset()
@@ -243,14 +247,14 @@ class NmpcController:
         shifted_u = self._U[0].tolist()
         self._x0[:] = x_hat
         status, iterations = self._solve()
-        self.blocked = None
         if status == 'ok':
             self._fallback = 0
             self._has_plan = True
             self._plan[:] = self._arg[self.ocp.n_p:]
             self._plan_t = t
             v, w = self._U[0].tolist()
-            self.blocked = self._avoidance.blocked(x_hat, self._X, self._U, self._S)
+            self.blocked = self._held_block(
+                self._avoidance.blocked(x_hat, self._X, self._U, self._S))
             if self.blocked is not None:
                 status, v, w = 'infeasible', 0.0, 0.0
         else:
@@ -288,6 +292,26 @@ class NmpcController:
             return np.zeros(5)
         r = self.trajectory(t)
         return np.array([r.x, r.y, r.theta, r.v, r.w], dtype=float)
+
+    def _held_block(self, blocked: Blocked | None) -> Blocked | None:
+        """
+        Keep a stopped robot stopped until ``RELEASE_SAMPLES`` plans in a row are feasible.
+
+        Boxed in, successive real-time iterations alternate between plans that enter an
+        obstacle and plans that look feasible for one sample; without this hysteresis the
+        robot lurches forward between the stops.
+        """
+        if blocked is not None:
+            self._feasible_run = 0
+            self._last_block = blocked
+            return blocked
+        if self._last_block is None:
+            return None
+        self._feasible_run += 1
+        if self._feasible_run < RELEASE_SAMPLES:
+            return self._last_block
+        self._last_block = None
+        return None
 
     def _warm_start(self, x_hat: np.ndarray, t: float, ref_theta: np.ndarray) -> None:
         """
