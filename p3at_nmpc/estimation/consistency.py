@@ -51,7 +51,8 @@ from ..config import param, SharedConfig
 from ..fastcall import BufferedFunction, FUNCTION_OPTIONS
 from ..model import NX
 
-__all__ = ['ConsistencyConfig', 'Consistency', 'PoseFix', 'Screening', 'LOCKOUT_SAMPLES',
+__all__ = ['ConsistencyConfig', 'Consistency', 'Localisable',
+           'PoseFix', 'Screening', 'LOCKOUT_SAMPLES',
            'gate_distances', 'gated_mask', 'gate_function']
 
 #: Samples in a row with every element refused by the gate, and no pose fixed, after which
@@ -421,3 +422,19 @@ class Consistency:
             return None
         self._guess = np.array([*found[2].mean(axis=0), found[1]])
         return keep
+
+
+class Localisable:
+    """The ``localised`` rule shared by the estimators that hold a :class:`Consistency`."""
+
+    consistency: Consistency
+    n_landmarks: int
+
+    @property
+    def localised(self) -> bool:
+        """
+        Whether a sample has fixed the pose or confirmed the estimate (see ``consistency``).
+
+        Without landmarks no sample can: then always.
+        """
+        return self.consistency.checked or not self.n_landmarks

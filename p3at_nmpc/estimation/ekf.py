@@ -31,7 +31,7 @@ import numpy as np
 from .common import (checked_command, checked_prior, EstimatorStats, initial_state,
                      pack_measurement, stamp_tolerance)
 from .consistency import (Consistency, ConsistencyConfig, gate_distances, gated_mask,
-                          Screening)
+                          Localisable, Screening)
 from .kalman import measurement_update, time_update
 from .models import (control_variances, dynamics_function, EstimationModel, landmark_positions,
                      measurement_function, measurement_variances, N_NOISE, noise_parameters,
@@ -109,7 +109,7 @@ def correct_function(model: EstimationModel, n_landmarks: int) -> ca.Function:
                        [_join(x + dx, cov), refused, d2], FUNCTION_OPTIONS)
 
 
-class Ekf:
+class Ekf(Localisable):
     """
     The extended Kalman filter of the P3-AT (an :class:`~p3at_nmpc.interfaces.Estimator`).
 
@@ -225,15 +225,6 @@ class Ekf:
     def estimate(self) -> tuple[np.ndarray, np.ndarray]:
         """Return the pose [x, y, theta] at the time :attr:`t` and its covariance (3, 3)."""
         return self._state[:NX].copy(), self._state[NX:].reshape(NX, NX).copy()
-
-    @property
-    def localised(self) -> bool:
-        """
-        Whether a sample has fixed the pose or confirmed the estimate (see ``consistency``).
-
-        Without landmarks no sample can: then always.
-        """
-        return self.consistency.checked or not self.n_landmarks
 
     @property
     def warning(self) -> str:

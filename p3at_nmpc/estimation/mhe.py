@@ -48,7 +48,7 @@ import numpy as np
 
 from .common import (checked_command, checked_prior, EstimatorStats, has_elements,
                      initial_state, stamp_tolerance)
-from .consistency import Consistency, ConsistencyConfig, Screening
+from .consistency import Consistency, ConsistencyConfig, Localisable, Screening
 from .ekf import predict_function
 from .mhe_problem import marginalise_function, MheLayout, nlp, rti_function
 from .mhe_window import MheWindow
@@ -98,7 +98,7 @@ class MheConfig(ConsistencyConfig):
         lo=0.0, lo_open=True, hi=1.0)
 
 
-class Mhe:
+class Mhe(Localisable):
     """The moving-horizon estimator (an :class:`~p3at_nmpc.interfaces.Estimator`)."""
 
     def __init__(self, shared: SharedConfig, config: MheConfig = MheConfig(),
@@ -178,15 +178,6 @@ class Mhe:
     def actuator_fault(self) -> bool:
         """Whether at least half of the window's intervals lie beyond the noise's reach."""
         return 2 * self.beyond_reach >= self.layout.n_intervals
-
-    @property
-    def localised(self) -> bool:
-        """
-        Whether a sample has fixed the pose or confirmed the estimate (see ``consistency``).
-
-        Without landmarks no sample can: then always.
-        """
-        return self.consistency.checked or not self.n_landmarks
 
     @property
     def warning(self) -> str:
