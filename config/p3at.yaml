@@ -99,6 +99,9 @@
     pair_timeout: 0.05
     # A cmd_vel older than this counts as a stop, as the plant's watchdog does [s].
     cmd_vel_timeout: 0.5
+    # A sample stamped more than this ahead of the node's clock is refused [s] (a sender with
+    # a wrong clock): fused, it would make every later, rightly stamped sample too old.
+    max_stamp_ahead: 1.0
 
 /**/mhe_estimator:
   ros__parameters:
@@ -122,6 +125,7 @@
     # As for the EKF.
     pair_timeout: 0.05
     cmd_vel_timeout: 0.5
+    max_stamp_ahead: 1.0
 
 /**/nmpc_controller:
   ros__parameters:

@@ -309,11 +309,11 @@ class SharedConfig:
     trajectory_closed: bool = param(True, 'waypoints: close the curve into a loop',
                                     name='trajectory.closed', runtime=False)
     sigma_range: float = param(0.01, 'range noise s_R [m] (Table I)', name='noise.sigma_range',
-                               lo=0.0, lo_open=True, hi=100.0)
+                               lo=1e-6, hi=100.0)
     sigma_heading: float = param(0.001, 'heading noise s_phi [rad] (Table I)',
-                                 name='noise.sigma_heading', lo=0.0, lo_open=True, hi=10.0)
+                                 name='noise.sigma_heading', lo=1e-6, hi=10.0)
     sigma_bearing: float = param(0.001, 'bearing noise s_beta [rad] (Table I)',
-                                 name='noise.sigma_bearing', lo=0.0, lo_open=True, hi=10.0)
+                                 name='noise.sigma_bearing', lo=1e-6, hi=10.0)
     alpha: tuple[float, ...] = param(
         (0.01, 0.001, 0.001, 0.01),
         'motion-noise coefficients a1..a4 of (11)-(14): s_v^2 = a1 v^2 + a2 w^2, '

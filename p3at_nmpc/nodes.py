@@ -67,11 +67,11 @@ def route_overrides(assignments: Iterable[str], node_names: Sequence[str]
         name, value = parse_assignment(rest)
         nodes = [target] if target else list(node_names)
         if target and target not in routed:
-            raise ConfigError(f"--set {text}: no node '{target}' is launched "
+            raise ConfigError(f"--set {text!r}: no node '{target}' is launched "
                               f'({", ".join(node_names)})')
         takers = [n for n in nodes if name in schemas[n] or name in _COMMON]
         if not takers:
-            raise ConfigError(f"--set {text}: no launched node has a parameter '{name}'")
+            raise ConfigError(f"--set {text!r}: no launched node has a parameter '{name}'")
         for n in takers:
             routed[n][name] = validate_value(schemas[n][name], value) \
                 if name in schemas[n] else value

@@ -75,9 +75,15 @@ def load_parameters(paths: Sequence[str | os.PathLike], node_name: str,
 def parse_assignment(text: str) -> tuple[str, Any]:
     """Parse ``NAME=VALUE`` (VALUE in YAML syntax: ``0.2``, ``[1, 2]``, ``true``)."""
     name, sep, value = text.partition('=')
-    if not sep or not name.strip():
-        raise ConfigError(f"expected NAME=VALUE, got '{text}'")
+    if not sep or not name.strip() or not name.strip().isprintable():
+        raise ConfigError(f'expected NAME=VALUE, got {text!r}')
+    name = name.strip()
     try:
-        return name.strip(), yaml.safe_load(value)
-    except yaml.YAMLError as err:
-        raise ConfigError(f"cannot read the value of '{name.strip()}': {err}") from None
+        return name, yaml.safe_load(value)
+    except yaml.MarkedYAMLError as err:  # its message spans lines: keep the problem only
+        reason = f'{err.problem or err.context} (column {err.problem_mark.column + 1})' \
+            if err.problem_mark else str(err.problem or err.context)
+    except (yaml.YAMLError, ValueError) as err:  # ValueError: an int of over 4300 digits
+        reason = ' '.join(str(err).split())
+    shown = repr(value[:40]) + ('...' if len(value) > 40 else '')
+    raise ConfigError(f"cannot read the value of '{name}' ({shown}): {reason}")

@@ -51,7 +51,7 @@ def test_out_of_range_float_is_refused_with_its_range(value):
 @pytest.mark.parametrize('value', [float('nan'), float('inf'), -float('inf')])
 def test_non_finite_float_is_refused(value):
     message = refusal(spec(SharedConfig, 'noise.sigma_range'), value)
-    assert_one_line_naming(message, 'noise.sigma_range', 'not finite', '(0, 100]')
+    assert_one_line_naming(message, 'noise.sigma_range', 'not finite', '[1e-06, 100]')
 
 
 @pytest.mark.parametrize('value', ['0.1', None, True, [0.1], {'dt': 0.1}])

@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.estimation.ekf import Ekf, EkfConfig
-from p3at_nmpc.estimation.mhe import Mhe, MheConfig
+from p3at_nmpc.estimation.mhe import MAX_CONTROL_SCALE, Mhe, MheConfig
 from p3at_nmpc.estimation.models import linear_model
 from p3at_nmpc.interfaces import Estimator, Measurement
 from p3at_nmpc.model import MotionNoise, rk4, unicycle
@@ -249,3 +249,16 @@ def test_a_sample_older_than_the_window_is_dropped_and_counted():
     mhe.correct(samples[2])
     assert mhe.stats.measurements_dropped == 1
     assert np.array_equal(mhe.estimate()[0], before[0])
+
+
+@pytest.mark.parametrize('deviation, scale', [(np.inf, MAX_CONTROL_SCALE),
+                                              (1e300, MAX_CONTROL_SCALE), (np.nan, 1.0),
+                                              (4.0, 4.0)])
+def test_the_control_noise_adaptation_is_bounded(deviation, scale):
+    # Found by the fuzzing: landmarks 1e-63 m apart gave control deviations of 1e300 and
+    # more, and the adapted scale (their median) reached /diagnostics as inf.
+    mhe = Mhe(SharedConfig())
+    n = mhe.layout.n_intervals
+    mhe._watch_actuators(np.full((len(mhe.window.rows), 2), deviation), n)
+    assert mhe.actuator_fault
+    np.testing.assert_array_equal(mhe.control_scale, [scale, scale])

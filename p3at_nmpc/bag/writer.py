@@ -26,6 +26,7 @@ CHUNK_SIZE = 16 * 1024
 PROFILE = 'ros2'
 LIBRARY = 'p3at_nmpc'
 _U32 = 2**32
+_U64 = 2**64
 
 
 def mcap_file_name(bag_dir: str | os.PathLike[str]) -> str:
@@ -100,14 +101,20 @@ class BagWriter:
 
     def write(self, topic: str, log_time_ns: int, data: bytes,
               publish_time_ns: int | None = None, sequence: int = 0) -> None:
-        """Append one CDR-serialized message of an added topic, stamped with its log time."""
+        """
+        Append one CDR-serialized message of an added topic, stamped with its log time.
+
+        A publish time MCAP cannot store (negative, as from a sender whose clock is before
+        1970, or beyond 64 bits) is replaced by the log time, so the message is still kept.
+        """
         self._check_open()
         channel = self._channels.get(topic)
         if channel is None:
             raise KeyError(f'topic {topic} was not added to the bag')
         if log_time_ns < 0:
             raise ValueError(f'log time {log_time_ns} of a message on {topic} is negative')
-        publish = log_time_ns if publish_time_ns is None else publish_time_ns
+        publish = publish_time_ns if publish_time_ns is not None and 0 <= publish_time_ns < _U64 \
+            else log_time_ns
         self._mcap.add_message(channel, log_time_ns, bytes(data), publish, sequence % _U32)
         self.counts[topic] += 1
         self.message_count += 1

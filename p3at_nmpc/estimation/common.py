@@ -39,6 +39,10 @@ class EstimatorNodeConfig:
     cmd_vel_timeout: float = param(
         0.5, 'a command older than this counts as a stop, as the P3-AT watchdog does [s] '
         "(set it to the plant's cmd_vel_timeout)", lo=0.0, lo_open=True, hi=60.0)
+    max_stamp_ahead: float = param(
+        1.0, "a sample stamped more than this ahead of the node's clock is refused: fused, it "
+        'would make every later, rightly stamped sample too old to use [s]', lo=0.0,
+        lo_open=True, hi=1e6)
 
 
 @dataclass

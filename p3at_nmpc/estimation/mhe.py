@@ -63,6 +63,9 @@ __all__ = ['MheConfig', 'Mhe', 'ACTUATOR_FAULT']
 #: The warning of a window whose real controls persistently disagree with the commands.
 ACTUATOR_FAULT = 'actuators disagree with the commands: possible actuator fault'
 
+#: The largest adaptation of the control variances (14) to a fault (a deviation of 100 sigma).
+MAX_CONTROL_SCALE = 1e4
+
 #: The converged references: warm-started (interior point from mu 1e-4), tight tolerances.
 _SOLVER_OPTIONS = {
     'ipopt': {'print_time': False, 'ipopt': {'print_level': 0, 'sb': 'yes', 'tol': 1e-10,
@@ -386,7 +389,8 @@ class Mhe(Localisable):
 
         ``deviation`` holds each interval's ``(u - u_cmd)^2 / P`` (nominal (14)); padding
         intervals give zero.  ``beyond`` counts the intervals with a control beyond the
-        reach.
+        reach.  The adapted variance scale is the window's median deviation, within
+        ``[1, MAX_CONTROL_SCALE]``.
         """
         self.beyond_reach = beyond
         if beyond:
@@ -394,7 +398,10 @@ class Mhe(Localisable):
             if self._nlpsol is None:
                 self.status = 'rti_soft'
         if self.actuator_fault:
-            scale = np.maximum(1.0, np.median(deviation[self.window.oldest:], axis=0))
+            # Bounded: a degenerate window (landmarks on top of each other) gives 1e300 or inf.
+            median = np.median(deviation[self.window.oldest:], axis=0)
+            scale = np.clip(np.nan_to_num(median, nan=1.0, posinf=MAX_CONTROL_SCALE), 1.0,
+                            MAX_CONTROL_SCALE)
         else:
             scale = np.ones(NU)
         if not np.array_equal(scale, self.control_scale):

@@ -22,8 +22,9 @@ localised (a sample has fixed the pose or confirmed the prior: a heading-only fi
 leaves the position at the prior, which a controller must not act on), stamped with the
 time of the newest sample used, with the pose covariance (x, y, yaw) and, as twist, the
 command in effect.  A malformed message (PointCloud2 with missing fields, wrong sizes or an unknown
-landmark id; an Imu without orientation; a message without a stamp) is rejected with a
-throttled warning and counted; the estimate is untouched by it.  A non-finite cmd_vel is
+landmark id; an Imu without orientation; a message without a stamp, or stamped more than
+``max_stamp_ahead`` ahead of the node's clock) is rejected with a throttled warning and
+counted; the estimate is untouched by it, and its partner is fused alone.  A non-finite cmd_vel is
 counted too, and taken as a stop, as the plant takes it.
 
 The estimator checks every sample itself (:mod:`p3at_nmpc.estimation.consistency`): a
@@ -65,7 +66,7 @@ _STALE = 1.0  # [s] without a sample: the diagnostics warn
 
 @dataclass
 class _Sample:
-    """The messages of one stamp received so far (None: absent or rejected)."""
+    """The well-formed messages of one stamp received so far (None: not yet)."""
 
     received: float  # [s] node time of the first part
     heading: float | None = None
@@ -141,28 +142,37 @@ class EstimatorNode(ConfiguredNode):
 
     def _on_heading(self, msg: Imu) -> None:
         try:
+            ns = self._sample_stamp(msg.header.stamp)
             heading = parse_heading(msg)
         except MessageError as err:
             self._reject('sensors/heading', err)
-            heading = None
-        self._receive('sensors/heading', msg.header.stamp, heading=heading)
+            return
+        self._receive(ns, heading=heading)
 
     def _on_landmarks(self, msg: PointCloud2) -> None:
         try:
+            ns = self._sample_stamp(msg.header.stamp)
             ids, ranges, bearings, skipped = parse_landmarks(msg, self.estimator.n_landmarks)
-            landmarks = (ids, ranges, bearings)
-            self.points_skipped += skipped
         except MessageError as err:
             self._reject('sensors/landmarks', err)
-            landmarks = None
-        self._receive('sensors/landmarks', msg.header.stamp, landmarks=landmarks)
+            return
+        self.points_skipped += skipped
+        self._receive(ns, landmarks=(ids, ranges, bearings))
 
-    def _receive(self, topic: str, stamp: Time, **part: Any) -> None:
-        """File one part of the sample of ``stamp``; fuse it when it is complete."""
+    def _sample_stamp(self, stamp: Time) -> int:
+        """Return a sensor message's stamp [ns]; MessageError if unset or too far ahead."""
         ns = _nanoseconds(stamp)
         if ns == 0:
-            self._reject(topic, MessageError('header.stamp is not set'))
-            return
+            raise MessageError('header.stamp is not set')
+        now = self._now()  # 0: a simulated clock that has not started yet
+        ahead = self.config('node').max_stamp_ahead
+        if now > 0 and ns - now > ahead * _NS:
+            raise MessageError(f"stamped {(ns - now) / _NS:.6g} s ahead of this node's clock "
+                               f'(max_stamp_ahead {ahead:g} s)')
+        return ns
+
+    def _receive(self, ns: int, **part: Any) -> None:
+        """File one part of the sample stamped ``ns``; fuse it when it is complete."""
         sample = self._samples.setdefault(ns, _Sample(received=self._now() / _NS))
         for key, value in part.items():
             setattr(sample, key, value)

@@ -130,6 +130,8 @@ class ConfiguredNode(Node):
             if p.name not in self._specs:
                 continue
             key, spec = self._specs[p.name]
+            if p.type_ == Parameter.Type.NOT_SET:  # rclpy would undeclare it
+                raise ConfigError(f"parameter '{p.name}' cannot be unset: give it a value")
             if not spec.runtime:
                 raise ConfigError(f"parameter '{p.name}' cannot change while the node runs "
                                   '(restart the node with the new value)')
