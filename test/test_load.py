@@ -739,10 +739,7 @@ def test_control_rate_with_n20_on_two_cores(tmp_path, rate_hz):
     assert figures.fallback_steps == 0
     assert metrics.collisions == 0 and metrics.min_clearance_m > 0.0, metrics
     assert free_samples > 5.0 * rate_hz and path_free < PATH_BOUND, path_free
-    if rate_hz <= 20:
-        # At 50 Hz the NMPC may stall at the obstacle for several seconds: open fault O5
-        # (docs/reliability.md), pinned deterministically in test_known_faults.py.
-        assert covered > COVERED_FRACTION, covered
+    assert covered > COVERED_FRACTION, covered  # at 50 Hz too: it no longer stalls (O5)
 
 
 def _rms(values: np.ndarray) -> float:

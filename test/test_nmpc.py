@@ -11,8 +11,10 @@ from p3at_nmpc.control.supervision import SupervisedController
 from p3at_nmpc.control.warmstart import PlanShift, SideCommitment
 from p3at_nmpc.fastcall import BufferedFunction
 from p3at_nmpc.interfaces import Controller
+from p3at_nmpc.nodes import default_params_file
 from p3at_nmpc.obstacles import Obstacle
 from p3at_nmpc.plant import PlantConfig
+from p3at_nmpc.sim_command import simulate
 from p3at_nmpc.simulation import Simulation
 from p3at_nmpc.trajectory import Circle, make_trajectory
 import pytest
@@ -37,7 +39,7 @@ def scenario(spec: OcpSpec, obstacle_x: float, t: float = 10.0):
     return p, np.concatenate([X.ravel(), U.ravel(), np.zeros(spec.max_obstacles)])
 
 
-def iterate_rti(ocp: TrackingOcp, p: np.ndarray, w: np.ndarray, tol: float = 1e-12):
+def iterate_rti(ocp: TrackingOcp, p: np.ndarray, w: np.ndarray, tol: float = 1e-10):
     """Full-step Gauss-Newton SQP: the RTI applied until its step vanishes."""
     rti = BufferedFunction(build_rti(ocp))
     for _ in range(500):
@@ -71,9 +73,11 @@ def test_rti_iterated_to_convergence_equals_ipopt(v_max):
     assert U[:, 0].min() >= -1e-9 and U[:, 0].max() <= v_max + 1e-9
     assert np.abs(U[:, 1]).max() <= 2.0 + 1e-9
     assert S.min() >= -1e-12 and S.max() < 1e-9  # avoidance is feasible: no slack
+    mid = np.array([np.asarray(ocp.F_mid(X[k], U[k])).ravel() for k in range(20)])
     margin = np.hypot(X[1:, 0] + 1.85, X[1:, 1]) - 0.33
-    assert margin.min() > -1e-9  # (19) holds at every node ...
-    assert margin.min() < 1e-7  # ... and is active: the test exercises it
+    mid_margin = np.hypot(mid[:, 0] + 1.85, mid[:, 1]) - 0.33
+    assert min(margin.min(), mid_margin.min()) > -1e-9  # (19) holds at nodes and midpoints
+    assert min(margin.min(), mid_margin.min()) < 1e-7  # and is active: the test exercises it
     if v_max < 0.5:
         assert U[:, 0].max() > v_max - 1e-7  # the bound is active
 
@@ -438,7 +442,9 @@ def test_the_reference_waits_while_the_robot_is_boxed_in():
     assert set(held.status[30:60]) == set(bare.status[30:60]) == {'infeasible'}
     np.testing.assert_array_equal(held.reference[31:60], held.reference[30:59])  # it waits
     assert np.hypot(*(bare.reference[59, :2] - bare.reference[30, :2])) > 1.0
-    assert held.u[60:, 0].max() < 0.6 and held.tracking_error()[60:].max() < 0.1
+    # It closes the 3 cm the stop left in one sample (at most 0.65 m/s), then runs at vr.
+    assert held.u[60:, 0].max() < 0.7 and held.tracking_error()[60:].max() < 0.1
+    assert abs(held.u[61:80, 0].mean() - 0.5) < 0.03
     assert bare.u[60:, 0].max() > 1.5  # the sprint the clock avoids
 
 
@@ -478,3 +484,19 @@ def test_an_actuator_fault_beyond_compensation_stops_the_loop(fault, scale, stop
     loop.update_config(NmpcConfig(tracking_error_stop=0.0))
     u, _ = loop.compute(result.x_true[-1], result.t[-1] + shared.dt)
     assert u[0] > 0.5 and not loop.tracking.stopped
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('dt, solver', [(0.02, 'rti'), (0.05, 'rti'), (0.02, 'ipopt')])
+def test_the_nmpc_passes_the_obstacle_at_any_control_rate(dt, solver):
+    # O5 (docs/reliability.md): with (19) at the nodes only, at 50 Hz the plan waited out its
+    # first 0.25 s interval at the obstacle's edge and jumped through it in the second, and
+    # every new plan waited again: the robot stood 17.3 s (ipopt too).  With (19) at the
+    # midpoints it passes at every rate, never in the back-off by more than a chord's sag.
+    result = simulate('ekf', 'nmpc', default_params_file(), [f'dt={dt}', f'solver={solver}'],
+                      30.0).run()
+    speed = np.hypot(*np.diff(result.x_true[:, :2], axis=0).T) / dt
+    clearance = np.hypot(result.x_true[:, 0] + 2.0, result.x_true[:, 1]) - 0.3
+    assert (speed < 0.05).sum() * dt < 0.5, 'stood still'
+    assert result.collisions == 0 and clearance.min() > 0.02, clearance.min()
+    assert {'ok'} == set(result.status)

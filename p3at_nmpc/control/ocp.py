@@ -10,6 +10,7 @@ slack ``S_i >= 0`` per obstacle (the paper's ``S_i in R+``, one for the whole ho
     s.t. x_0 = x_hat,  x_{k+1} = F(x_k, u_k)           (RK4 of (1), ``substeps`` per h)
          v_min <= v_k <= v_max,  |w_k| <= w_max           (15)-(16)
          ||p_o,i - p_k||^2 / (r_o,i (1 + eps_i))^2 - 1 + S_i >= 0,  k = 1..N    (19)
+         the same at the midpoints p_{k+1/2} of F(x_k, u_k),        k = 0..N-1
          S_i >= 0
 
 with ``xe_k = error_state(x_k, x_r(t + k h))`` of (3) and ``ue_k = [vr cos(te) - v, wr - w]``
@@ -24,6 +25,16 @@ obstacle constraint (19) a simple function of the decision variables, needs no r
 model inside the integrator (so a reference that is not a unicycle path, a waypoint spline
 say, is still exact at the nodes), and gives the predicted path directly.  Discretised,
 RK4 of (1) and RK4 of (4) differ by the integration error only, O(h^4) per interval.
+
+The midpoints.  The paper states (19) at the shooting nodes only.  An interval of h = 0.25 s at
+1.4 m/s is 35 cm long, half the diameter of an inflated 0.3 m obstacle, so a plan with its
+nodes outside can pass through the obstacle between two nodes.  A controller that re-plans
+faster than h then deadlocks: its plan waits out the first interval (the robot, facing
+inwards at the edge, may not move forwards) and jumps through the obstacle in the second, and
+every new plan waits again (at 50 Hz the robot stood 17 s at the obstacle).  With (19) also
+at each interval's midpoint (the pose of the first of two RK4 steps, ``F_mid``), a chord
+between checked points of 17.5 cm dips at most 1.2 cm into the inflated radius, within its
+3 cm back-off.
 
 Inactive obstacle slots (up to ``max_obstacles``) carry ``active = 0``: their rows of (19)
 get an infinite lower bound (a constraint that never binds) and their slack stays zero, so
@@ -102,6 +113,9 @@ class TrackingOcp:
         #: ``F(x, u) -> x+``: RK4 of the unicycle (1) over one shooting interval h.
         self.F = ca.Function('F', [x, u],
                              [rk4(unicycle, x, u, spec.horizon_dt, spec.integrator_steps)])
+        #: ``F_mid(x, u) -> x_{k+1/2}``: the pose half an interval on, where (19) holds too.
+        self.F_mid = ca.Function('F_mid', [x, u], [rk4(unicycle, x, u, 0.5 * spec.horizon_dt,
+                                                       max(1, spec.integrator_steps // 2))])
         xe = error_state(x, ref[:3])
         ue = ca.vertcat(ref[3] * ca.cos(xe[2]) - u[0], ref[4] - u[1])
         sq_m = np.sqrt(np.asarray(spec.state_weight, dtype=float))
@@ -149,7 +163,8 @@ class TrackingOcp:
         fatrop detects).  The constraints are, stage by stage, the gap
         ``z_{k+1} - F(z_k, u_k)`` and then the path constraints of node ``k``: ``x_0 = x0``
         at ``k = 0`` (linear: the caller unwraps ``x0``'s heading to within pi of the
-        guess), the rows of (19) at ``k >= 1``; node N's rows close the list.  Returns
+        guess), the rows of (19) at ``k >= 1``, then those at the interval's midpoint (a
+        function of ``z_k, u_k``); node N's rows close the list.  Returns
         ``{nlp, lbg (a Function of p: it depends on which slots are active), ubg, lbx, ubx,
         equality, order}``.
         """
@@ -161,9 +176,9 @@ class TrackingOcp:
         U = [ca.SX.sym(f'u{k}', 2) for k in range(n)]
         g, lbg, ubg, eq = [], [], [], []
 
-        def rows_19(k: int) -> None:
+        def rows_19(k: int, position) -> None:
             for j in range(m):
-                g.append(self.obstacle_margin(Z[k][:3], obs[:, j]) + Z[k][3 + j])
+                g.append(self.obstacle_margin(position, obs[:, j]) + Z[k][3 + j])
                 lbg.append(ca.if_else(obs[3, j] > 0.5, 0.0, -ca.inf))
                 ubg.append(ca.inf)
                 eq.append(False)
@@ -184,9 +199,10 @@ class TrackingOcp:
                 ubg += [0.0] * 3
                 eq += [True] * 3
             else:
-                rows_19(k)
+                rows_19(k, xk)
+            rows_19(k, self.F_mid(xk, U[k]))
         w.append(Z[n])
-        rows_19(n)
+        rows_19(n, Z[n][:3])
         f += ca.sumsqr(self.terminal_residual(Z[n][:3], ref[:, n]))
         lo, hi = self.primal_bounds()
         order = self.staged_order()

@@ -9,7 +9,7 @@ compiled once (:mod:`.codegen`):
 
 1. Linearisation: ``A_k, B_k`` of the RK4 map, the gaps ``c_k = F(x_k, u_k) - x_{k+1}``,
    the residual Jacobians of (23) (Gauss-Newton Hessian ``2 J^T J``, gradient ``2 J^T r``),
-   and (19) at the guess.
+   and (19) at the guess, at the nodes and at the interval midpoints.
 2. Condensing: the initial-value gap ``dx_0 = x_hat - x_0`` and the linearised dynamics
    eliminate the state steps (``dx_k = sum_j G_kj du_j + f_k``), which leaves a dense QP in
    the ``2 N`` control steps and the slacks only (N = 20: 40 + n_obs variables).  The
@@ -137,6 +137,22 @@ def _linearisation(ocp: TrackingOcp, x0, ref, obs, Xb, Ub, Sb) -> dict:
             row[0, 2 * n + j] = 1.0
             rows.append(row)
             bound = -(ocp.obstacle_margin(Xb[:, k], obs[:, j]) + grad @ f[k][0:2] + Sb[j])
+            lba.append(ca.if_else(obs[3, j] > 0.5, bound, -ca.inf))
+    # The same at the midpoints: x_{k+1/2} = F_mid(x_k, u_k), linearised in dx_k and du_k.
+    fm = ocp.F_mid(x, u)
+    mid = ca.Function('mid', [x, u], [fm, ca.jacobian(fm, x), ca.jacobian(fm, u)])
+    for k in range(n):
+        pm, am, bm = mid(Xb[:, k], Ub[:, k])
+        free = am[0:2, :] @ f[k]  # what the free response dx_k moves the midpoint by
+        for j in range(m):
+            grad = 2.0 / obs[2, j] ** 2 * (pm[0:2] - obs[0:2, j]).T
+            row = ca.SX(1, nz)
+            for jj in range(k):
+                row[0, 2 * jj:2 * jj + 2] = grad @ am[0:2, :] @ G[k][jj]
+            row[0, 2 * k:2 * k + 2] = grad @ bm[0:2, :]
+            row[0, 2 * n + j] = 1.0
+            rows.append(row)
+            bound = -(ocp.obstacle_margin(pm, obs[:, j]) + grad @ free + Sb[j])
             lba.append(ca.if_else(obs[3, j] > 0.5, bound, -ca.inf))
     lbx = ca.vertcat(ca.vec(ca.vertcat(spec.v_min - Ub[0, :], -spec.w_max - Ub[1, :])), -Sb)
     ubx = ca.vertcat(ca.vec(ca.vertcat(spec.v_max - Ub[0, :], spec.w_max - Ub[1, :])),
