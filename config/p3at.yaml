@@ -139,6 +139,10 @@
     tracking_error_warn: 0.5
     tracking_error_stop: 1.0
     tracking_error_time: 3.0
+    # The estimate is the pose at its sensor sample, up to a control period before the
+    # tick: predict it to the tick with (1) under the commands sent since (false: take it
+    # as it is, and the robot runs a few cm ahead of its reference).
+    latency_compensation: true
     # Prediction horizon T_H = horizon_steps * horizon_dt: the paper's real robot used
     # N = 20 intervals of 0.25 s (5 s). The shooting grid is independent of the control
     # period dt; the warm start is shifted by interpolation.
@@ -182,6 +186,8 @@
     tracking_error_warn: 0.5
     tracking_error_stop: 1.0
     tracking_error_time: 3.0
+    # As for the NMPC.
+    latency_compensation: true
     # Proportional and derivative gains of (24) (paper: 1.5 and 0.7).
     kp: 1.5
     kd: 0.7

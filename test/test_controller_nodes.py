@@ -17,6 +17,7 @@ from p3at_nmpc.ros.conversions import odometry_msg, pose_from_odometry, stamp_to
 from p3at_nmpc.yaml_config import load_parameters
 import pytest
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -357,6 +358,8 @@ def test_boxed_in_the_node_stops_and_reports_an_error(inprocess):
     node = h.node
     assert h.spin_until(lambda: node._info is not None and node._info.status == 'ok', 20.0)
     node.timer.cancel()
+    # The harness's robot does not move: the pose must not be predicted along the commands.
+    assert node.set_parameters([Parameter('latency_compensation', value=False)])[0].successful
     x, y, theta = h.pose
     angles = theta + np.arange(4) * np.pi / 2
     ring = [Parameter('obstacles.x', value=(x + np.cos(angles)).tolist()),
@@ -381,7 +384,8 @@ def test_a_lasting_tracking_error_warns_then_stops(tmp_path):
     # grows at about 0.5 m/s from 0.3 m (bounds and time made small to keep the test short).
     if not rclpy.ok():
         rclpy.init()
-    h = InProcess(tracking_error_warn=0.4, tracking_error_stop=0.8, tracking_error_time=0.5)
+    h = InProcess(tracking_error_warn=0.4, tracking_error_stop=0.8, tracking_error_time=0.5,
+                  latency_compensation=False)  # the pose stands whatever the commands
     try:
         node = h.node
 
@@ -406,3 +410,27 @@ def test_a_lasting_tracking_error_warns_then_stops(tmp_path):
         assert level()[0] == DiagnosticStatus.WARN
     finally:
         h.close()
+
+
+def test_the_estimate_is_predicted_to_the_control_tick(inprocess):
+    # An estimate stamped 80 ms before the tick is carried along its heading by what the
+    # node commanded since (about v * 0.08 s); with the compensation off it is used as is.
+    h = inprocess
+    node = h.node
+    assert h.spin_until(lambda: node._info is not None and node._info.status == 'ok', 20.0)
+    h.publishing = False
+    node.timer.cancel()
+    for _ in range(6):  # commands over the last 0.12 s
+        node._on_timer()
+        time.sleep(0.02)
+    v = float(node._history._commands[-1][0])
+    assert v > 0.2  # the robot is meant to move: the test exercises the prediction
+    stamp = node.get_clock().now() - Duration(seconds=0.08)
+    h.odom.publish(odometry_msg(stamp.to_msg(), h.pose, np.eye(3)))
+    assert h.spin_until(lambda: abs(node._pose_stamp - stamp.nanoseconds * 1e-9) < 1e-6, 2.0)
+    node._on_timer()
+    ahead = (node._at_tick - h.pose)[:2] @ [np.cos(h.pose[2]), np.sin(h.pose[2])]
+    assert 0.6 * v * 0.08 < ahead < 1.6 * v * 0.08 + 0.005, (ahead, v)
+    assert node.set_parameters([Parameter('latency_compensation', value=False)])[0].successful
+    node._on_timer()
+    np.testing.assert_array_equal(node._at_tick, h.pose)

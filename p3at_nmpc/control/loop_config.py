@@ -32,6 +32,9 @@ class LoopConfig:
     tracking_error_time: float = param(
         3.0, 'how long the tracking error must stay above a bound to warn or stop [s]',
         lo=0.0, hi=3600.0)
+    latency_compensation: bool = param(
+        True, 'predict the estimate from its stamp (the sensor sample) to the control tick '
+        'with (1) under the commands sent since; false: take it as the pose at the tick')
 
     def __post_init__(self) -> None:
         """Check that the stop bound is not below the warning bound."""

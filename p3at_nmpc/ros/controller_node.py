@@ -21,6 +21,12 @@ estimator restart the robot therefore continues the mission at the reference spe
 of sprinting at ``limits.v_max`` after a reference that ran on; the mission ends later by the
 time held.
 
+Latency.  The estimate is the pose at its stamp, the sensor sample, which is up to one control
+period and the transport older than the tick; with ``latency_compensation`` (default) it is
+predicted to the tick under the commands this node sent since
+(:mod:`p3at_nmpc.control.latency`), otherwise the robot runs a few centimetres ahead of the
+reference.  The clearance in the diagnostics is that of the predicted pose too.
+
 No odometry yet, or none received for ``odom_timeout`` seconds (measured on the node clock,
 so ``use_sim_time`` works), commands zero velocity and logs a warning at most every two
 seconds.  A malformed or non-finite odometry message is ignored (and counted).  At shutdown
@@ -72,6 +78,7 @@ from .conversions import MessageError, odometry_msg, path_msg, pose_from_odometr
 from .node_base import ConfiguredNode, ERROR, OK, WARN
 from ..config import ConfigError, SharedConfig
 from ..control.avoidance import SLACK_TOLERANCE
+from ..control.latency import CommandHistory
 from ..control.supervision import SupervisedController
 from ..obstacles import clearance, obstacles_from_config
 
@@ -108,7 +115,10 @@ class ControllerNode(ConfiguredNode):
             raise ConfigError(str(err)) from None
         self.loop = SupervisedController(self.controller, self.config('controller'))
         self._stamped = shared.cmd_vel_stamped
-        self._pose: np.ndarray | None = None
+        self._pose: np.ndarray | None = None  # the latest estimate, at its stamp
+        self._pose_stamp = 0.0  # [s] node clock; 0: unset
+        self._at_tick: np.ndarray | None = None  # the pose the last step used
+        self._history = CommandHistory(self.config('controller').odom_timeout)
         self._received: Time | None = None
         self._t0: Time | None = None
         self._odom_rejected = 0
@@ -140,6 +150,7 @@ class ControllerNode(ConfiguredNode):
                                       f'far): {err}', throttle_duration_sec=2.0)
             return
         self._pose = pose
+        self._pose_stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9  # <= 0: none
         self._received = self.get_clock().now()
         if self._t0 is None:
             self._t0 = self._received
@@ -158,7 +169,11 @@ class ControllerNode(ConfiguredNode):
                        now)
             return
         self._waiting = ''
-        u, info = self.loop.compute(self._pose, self._elapsed(now))
+        now_s = now.nanoseconds * 1e-9
+        self._at_tick = self._pose
+        if self.config('controller').latency_compensation and self._pose_stamp > 0.0:
+            self._at_tick = self._history.predict(self._pose, self._pose_stamp, now_s)
+        u, info = self.loop.compute(self._at_tick, self._elapsed(now))
         self._info = info
         self._note(info)
         if self._published_level != ERROR and self.diagnostic_values()[0] == ERROR:
@@ -170,6 +185,7 @@ class ControllerNode(ConfiguredNode):
         if not np.all(np.isfinite(u)):  # the controllers never return one; never pass it on
             u = np.zeros(2)
         self._cmd_pub.publish(twist_msg(u[0], u[1], self._stamped, stamp))
+        self._history.record(now_s, u)
         ref = info.reference
         if np.all(np.isfinite(ref)):
             self._ref_pub.publish(odometry_msg(stamp, ref[:3], v=ref[3], w=ref[4]))
@@ -189,7 +205,8 @@ class ControllerNode(ConfiguredNode):
             slack, backoff, index = excess()
             if slack - backoff > SLACK_TOLERANCE:
                 o = self.controller.obstacles[index]
-                here = math.hypot(self._pose[0] - o.x, self._pose[1] - o.y) < o.inflated_radius
+                here = math.hypot(self._at_tick[0] - o.x,
+                                  self._at_tick[1] - o.y) < o.inflated_radius
                 key = 'here' if here else 'ahead'
                 worst = self._relaxed.get(key)
                 if worst is None or slack - backoff > worst[0] - worst[1]:
@@ -200,7 +217,7 @@ class ControllerNode(ConfiguredNode):
             self._blocked = blocked.describe() if blocked is not None else 'no way round'
         obstacles = self.controller.obstacles
         if obstacles and info.status != 'invalid_input':
-            gap = float(clearance(self._pose[:2], obstacles))
+            gap = float(clearance(self._at_tick[:2], obstacles))
             if gap < self._least_clearance:
                 self._least_clearance = gap
 
@@ -219,6 +236,7 @@ class ControllerNode(ConfiguredNode):
         if self._t0 is not None:
             self.loop.hold(self._elapsed(now))
         self._cmd_pub.publish(twist_msg(0.0, 0.0, self._stamped, now.to_msg()))
+        self._history.record(now.nanoseconds * 1e-9, np.zeros(2))
         self.get_logger().warning(f'{reason}: commanding zero velocity',
                                   throttle_duration_sec=2.0)
 
@@ -245,6 +263,7 @@ class ControllerNode(ConfiguredNode):
         else:
             self.controller.update_config(config)
             self.loop.update_config(config)
+            self._history.horizon = config.odom_timeout
 
     def on_shutdown(self) -> None:
         """
