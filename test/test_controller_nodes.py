@@ -138,11 +138,18 @@ def test_without_odometry_the_node_commands_zero(tmp_path):
 
 
 class InProcess:
-    """A controller node (the NMPC's by default) and a probe in this process, one executor."""
+    """
+    A controller node (the NMPC's by default) and a probe in this process, one executor.
+
+    Its "robot" is a fixed pose, published freshly stamped, whatever the node commands; so
+    the node's latency compensation, which would carry that pose along the commands, is off
+    unless a test turns it on.
+    """
 
     def __init__(self, node_class: type | None = None, **parameters) -> None:
         if node_class is None:
             from p3at_nmpc.ros.nmpc_node import NmpcNode as node_class
+        parameters = {'latency_compensation': False, **parameters}
         self.probe = Probe('test_probe_inprocess')
         self.node = node_class(parameter_overrides=[Parameter(k, value=v)
                                                     for k, v in parameters.items()])
@@ -358,8 +365,6 @@ def test_boxed_in_the_node_stops_and_reports_an_error(inprocess):
     node = h.node
     assert h.spin_until(lambda: node._info is not None and node._info.status == 'ok', 20.0)
     node.timer.cancel()
-    # The harness's robot does not move: the pose must not be predicted along the commands.
-    assert node.set_parameters([Parameter('latency_compensation', value=False)])[0].successful
     x, y, theta = h.pose
     angles = theta + np.arange(4) * np.pi / 2
     ring = [Parameter('obstacles.x', value=(x + np.cos(angles)).tolist()),
@@ -384,8 +389,7 @@ def test_a_lasting_tracking_error_warns_then_stops(tmp_path):
     # grows at about 0.5 m/s from 0.3 m (bounds and time made small to keep the test short).
     if not rclpy.ok():
         rclpy.init()
-    h = InProcess(tracking_error_warn=0.4, tracking_error_stop=0.8, tracking_error_time=0.5,
-                  latency_compensation=False)  # the pose stands whatever the commands
+    h = InProcess(tracking_error_warn=0.4, tracking_error_stop=0.8, tracking_error_time=0.5)
     try:
         node = h.node
 
@@ -417,6 +421,7 @@ def test_the_estimate_is_predicted_to_the_control_tick(inprocess):
     # node commanded since (about v * 0.08 s); with the compensation off it is used as is.
     h = inprocess
     node = h.node
+    assert node.set_parameters([Parameter('latency_compensation', value=True)])[0].successful
     assert h.spin_until(lambda: node._info is not None and node._info.status == 'ok', 20.0)
     h.publishing = False
     node.timer.cancel()
