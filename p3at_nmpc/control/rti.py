@@ -124,36 +124,31 @@ def _linearisation(ocp: TrackingOcp, x0, ref, obs, Xb, Ub, Sb) -> dict:
     for j in range(m):
         H[2 * n + j, 2 * n + j] = RHO
         g[2 * n + j] = spec.slack_weight
-    # Rows of (19), linearised: h + grad.(G_k du + f_k) + S + dS >= 0 for k = 1..N.
+    # Rows of (19), linearised at a point p of the plan: h(p) + grad.(sum_j D_j du_j + e) + S
+    # + dS >= 0, with D_j = d p / d du_j and e what the free response moves p by.
     rows, lba = [], []
-    for k in range(1, n + 1):
+
+    def rows_19(point, sensitivities: dict, free) -> None:
         for j in range(m):
-            d = Xb[0:2, k] - obs[0:2, j]
-            inv = 1.0 / obs[2, j] ** 2
-            grad = 2.0 * inv * d.T
+            grad = 2.0 / obs[2, j] ** 2 * (point[0:2] - obs[0:2, j]).T
             row = ca.SX(1, nz)
-            for jj in range(k):
-                row[0, 2 * jj:2 * jj + 2] = grad @ G[k][jj][0:2, :]
+            for jj, d in sensitivities.items():
+                row[0, 2 * jj:2 * jj + 2] = grad @ d
             row[0, 2 * n + j] = 1.0
             rows.append(row)
-            bound = -(ocp.obstacle_margin(Xb[:, k], obs[:, j]) + grad @ f[k][0:2] + Sb[j])
+            bound = -(ocp.obstacle_margin(point, obs[:, j]) + grad @ free + Sb[j])
             lba.append(ca.if_else(obs[3, j] > 0.5, bound, -ca.inf))
-    # The same at the midpoints: x_{k+1/2} = F_mid(x_k, u_k), linearised in dx_k and du_k.
+
+    for k in range(1, n + 1):  # at the nodes: p = x_k
+        rows_19(Xb[:, k], {jj: G[k][jj][0:2, :] for jj in range(k)}, f[k][0:2])
+    # At the midpoints: p = x_{k+1/2} = F_mid(x_k, u_k), linearised in dx_k and du_k.
     fm = ocp.F_mid(x, u)
     mid = ca.Function('mid', [x, u], [fm, ca.jacobian(fm, x), ca.jacobian(fm, u)])
     for k in range(n):
         pm, am, bm = mid(Xb[:, k], Ub[:, k])
-        free = am[0:2, :] @ f[k]  # what the free response dx_k moves the midpoint by
-        for j in range(m):
-            grad = 2.0 / obs[2, j] ** 2 * (pm[0:2] - obs[0:2, j]).T
-            row = ca.SX(1, nz)
-            for jj in range(k):
-                row[0, 2 * jj:2 * jj + 2] = grad @ am[0:2, :] @ G[k][jj]
-            row[0, 2 * k:2 * k + 2] = grad @ bm[0:2, :]
-            row[0, 2 * n + j] = 1.0
-            rows.append(row)
-            bound = -(ocp.obstacle_margin(pm, obs[:, j]) + grad @ free + Sb[j])
-            lba.append(ca.if_else(obs[3, j] > 0.5, bound, -ca.inf))
+        sensitivities = {jj: am[0:2, :] @ G[k][jj] for jj in range(k)}
+        sensitivities[k] = bm[0:2, :]
+        rows_19(pm, sensitivities, am[0:2, :] @ f[k])
     lbx = ca.vertcat(ca.vec(ca.vertcat(spec.v_min - Ub[0, :], -spec.w_max - Ub[1, :])), -Sb)
     ubx = ca.vertcat(ca.vec(ca.vertcat(spec.v_max - Ub[0, :], spec.w_max - Ub[1, :])),
                      ca.inf * ca.DM.ones(m))
