@@ -191,12 +191,13 @@ def _drive(seed: int, steps: int, start: int = 0, plant: Plant | None = None
     return plant, samples
 
 
-def _feed(estimator, samples) -> tuple[np.ndarray, np.ndarray]:
-    """Feed ``samples``; return the position errors [m] and their sigmas after each."""
+def _feed(estimator, samples, start: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Feed ``samples[start:]`` (after ``samples[start - 1]``); return errors [m], sigmas."""
     errors, sigmas = [], []
-    for k, (z, u, truth) in enumerate(samples):
+    for k in range(start, len(samples)):
+        z, _, truth = samples[k]
         if k:
-            estimator.predict(samples[k - 1][1], SharedConfig().dt)
+            estimator.predict(samples[k - 1][1], z.t - samples[k - 1][0].t)
         estimator.correct(z)
         x, cov = estimator.estimate()
         errors.append(np.hypot(*(x[:2] - truth[:2])))
@@ -266,22 +267,9 @@ def test_the_gate_refuses_an_absurd_range_counts_it_and_changes_nothing_else(nam
     assert np.allclose(gated.estimate()[0], twin.estimate()[0], atol=1e-12)
     assert np.allclose(gated.estimate()[1], twin.estimate()[1], rtol=1e-9, atol=1e-15)
     # the next samples are fused as usual: the gate locks nothing out
-    errors, sigmas = _feed_on(gated, samples, 21)
+    errors, sigmas = _feed(gated, samples, 21)
     assert gated.stats.elements_gated == 1
     assert np.all(errors < 3 * sigmas + 1e-3)
-
-
-def _feed_on(estimator, samples, start: int) -> tuple[np.ndarray, np.ndarray]:
-    """Feed ``samples[start:]`` after ``samples[start - 1]``; return errors and sigmas."""
-    errors, sigmas = [], []
-    for k in range(start, len(samples)):
-        z, _, truth = samples[k]
-        estimator.predict(samples[k - 1][1], z.t - samples[k - 1][0].t)
-        estimator.correct(z)
-        x, cov = estimator.estimate()
-        errors.append(np.hypot(*(x[:2] - truth[:2])))
-        sigmas.append(math.sqrt(cov[0, 0] + cov[1, 1]))
-    return np.array(errors), np.array(sigmas)
 
 
 @pytest.mark.parametrize('name', ESTIMATORS)
@@ -294,7 +282,7 @@ def test_a_kidnapped_robot_is_found_again_at_the_next_sample(name):
     plant.state = plant.state + np.array([1.0, -0.4, 0.5])
     _, later = _drive(5, 10, start=30, plant=plant)
     later = [(dataclasses.replace(z, t=z.t + 30 * shared.dt), u, x) for z, u, x in later]
-    errors, sigmas = _feed_on(estimator, samples[-1:] + later, 1)
+    errors, sigmas = _feed(estimator, samples[-1:] + later, 1)
     assert estimator.stats.reinitialisations == 1
     assert estimator.stats.measurements_gated >= 1
     assert errors[0] < 0.01 and np.all(errors < 3 * sigmas + 1e-3)

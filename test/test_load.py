@@ -659,13 +659,26 @@ FREE_SPACE_MARGIN = 1.0
 # the obstacle, after the transient (measured in six runs at 20 and 50 Hz: 0.023-0.041 m
 # RMS, the larger when the robot has to catch up; bound 0.08 m), and by the distance the
 # robot covers, at least 70 % of the reference's.  Time-based tracking is printed, not
-# bounded, because two product bugs move it by decimetres (docs/performance.md): the NMPC
-# halts in front of the obstacle for up to 3 s at these rates, and under load the plant may
-# hear the controller's cmd_vel seconds after the controller's trajectory clock started
-# (2.7 s in one run), so the robot starts that far behind.  Measured in free space before
+# bounded, because an open product bug moves it by decimetres (docs/performance.md, finding
+# 4): under load the plant may hear the controller's cmd_vel seconds after the controller's
+# trajectory clock started (2.7 s in one run), so the robot starts that far behind.  (The
+# NMPC's halt at the obstacle at these rates, finding 2, is fixed.)  Measured in free space before
 # the obstacle: 0.018-0.022 m RMS, and 0.080 m in that late-start run.
 PATH_BOUND = 0.08
 COVERED_FRACTION = 0.7
+
+
+def run_and_read(system: System, seconds: float, robots: list) -> tuple:
+    """Bring ``system`` up, run it, stop it; return (up s, load, recorded, accounting rows)."""
+    try:
+        up = system.wait_until_up()
+        load = system.run(seconds)
+        codes = system.stop()
+    finally:
+        system.close()
+    check_ran_and_stopped(system, codes)
+    recorded = read_recorded(system.bag_dir)
+    return up, load, recorded, account(recorded, system.witness, _publishers(robots))
 
 
 @pytest.mark.timeout(150)
@@ -682,15 +695,7 @@ def test_control_rate_with_n20_on_two_cores(tmp_path, rate_hz):
     warm_codegen_cache(HORIZON)
     robot = Robot('')
     system = System(tmp_path, [robot], dt, HORIZON)
-    try:
-        up = system.wait_until_up()
-        load = system.run(RATE_SECONDS)
-        codes = system.stop()
-    finally:
-        system.close()
-    check_ran_and_stopped(system, codes)
-    recorded = read_recorded(system.bag_dir)
-    rows = account(recorded, system.witness, _publishers([robot]))
+    up, load, recorded, rows = run_and_read(system, RATE_SECONDS, [robot])
     figures = loop_figures(recorded, robot, dt)
     bag_run = read_run(system.bag_dir)
     run, world = controlled_run(bag_run.run, recorded, robot), bag_run.world
@@ -800,15 +805,7 @@ def test_four_robots_share_one_machine(tmp_path):
     dt = 0.1
     warm_codegen_cache({})
     system = System(tmp_path, ROBOTS, dt)
-    try:
-        up = system.wait_until_up()
-        load = system.run(FOUR_ROBOT_SECONDS)
-        codes = system.stop()
-    finally:
-        system.close()
-    check_ran_and_stopped(system, codes)
-    recorded = read_recorded(system.bag_dir)
-    rows = account(recorded, system.witness, _publishers(ROBOTS))
+    up, load, recorded, rows = run_and_read(system, FOUR_ROBOT_SECONDS, ROBOTS)
 
     print(f'\n== four robots, dt = {dt:g} s; all {len(system.nodes)} processes up after '
           f'{up:.1f} s, ran {load.seconds:.0f} s ==')
