@@ -30,7 +30,7 @@ setup(
             'nmpc_node = p3at_nmpc.ros.nmpc_node:main',
             'dfl_node = p3at_nmpc.ros.dfl_node:main',
             'recorder_node = p3at_nmpc.ros.recorder_node:main',
-            'p3at = p3at_nmpc.cli:main',
+            'p3at = p3at_nmpc.app.cli:main',
         ],
     },
 )

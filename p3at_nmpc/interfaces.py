@@ -3,7 +3,7 @@ The two interfaces the simulation and the nodes share (DESIGN section 1).
 
 An :class:`Estimator` turns commanded controls and measurements into a pose estimate with
 its covariance; a :class:`Controller` turns a pose estimate and a time into a command.  The
-same objects run inside :mod:`p3at_nmpc.simulation` and inside the rclpy nodes.
+same objects run inside :mod:`p3at_nmpc.loop.simulation` and inside the rclpy nodes.
 """
 
 from __future__ import annotations

@@ -70,7 +70,7 @@ class Plant:
     """
     The true P3-AT of one run: seeded, deterministic for a given seed and command sequence.
 
-    The same object serves :mod:`p3at_nmpc.simulation` and ``plant_node``.
+    The same object serves :mod:`p3at_nmpc.loop.simulation` and ``plant_node``.
     """
 
     def __init__(self, shared: SharedConfig, config: PlantConfig = PlantConfig()) -> None:

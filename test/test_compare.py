@@ -11,13 +11,13 @@ import json
 import math
 
 import numpy as np
-from p3at_nmpc.compare import (Case, node_values, PAPER_CASES, run_comparison, Scenario,
-                               SCENARIOS, write_comparison)
+from p3at_nmpc.app.nodes import default_params_file
 from p3at_nmpc.config import ConfigError, from_values, SharedConfig
-from p3at_nmpc.metrics import ALL_COLUMNS
-from p3at_nmpc.nodes import default_params_file
+from p3at_nmpc.evaluation.compare import (Case, node_values, PAPER_CASES, run_comparison,
+                                          Scenario, SCENARIOS, write_comparison)
+from p3at_nmpc.evaluation.metrics import ALL_COLUMNS
+from p3at_nmpc.loop.simulation import Feedforward, TrueState
 from p3at_nmpc.report.figures import FIGURES
-from p3at_nmpc.simulation import Feedforward, TrueState
 from p3at_nmpc.trajectory import make_trajectory
 import pytest
 from scipy import stats

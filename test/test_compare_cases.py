@@ -1,7 +1,7 @@
 """
 The paper's four cases with the real estimators and controllers, built by the factory.
 
-Two seeds of 60 s (two passes of the obstacle) per case, through :mod:`p3at_nmpc.factory`.
+Two seeds of 60 s (two passes of the obstacle) per case, through :mod:`p3at_nmpc.app.factory`.
 The thresholds are the product's promises (``notes/paper-reference.md``): no case stalls or
 collides, localisation stays at millimetres with a consistent covariance, and the paper's two
 claims hold where they hold: NMPC follows the path better than DFL over a lap with the
@@ -13,8 +13,8 @@ as well as EKF.
 import json
 
 import numpy as np
-from p3at_nmpc import cli
-from p3at_nmpc.compare import PAPER_CASES, run_comparison, write_comparison
+from p3at_nmpc.app import cli
+from p3at_nmpc.evaluation.compare import PAPER_CASES, run_comparison, write_comparison
 from p3at_nmpc.report.figures import FIGURES
 import pytest
 

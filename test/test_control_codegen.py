@@ -5,8 +5,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 from p3at_nmpc.config import SharedConfig
-from p3at_nmpc.control.codegen import cache_dir, compiled
 from p3at_nmpc.control.nmpc import NmpcConfig, NmpcController
+from p3at_nmpc.numerics.codegen import cache_dir, compiled
 
 
 def small_function(scale: float = 2.0) -> ca.Function:

@@ -9,12 +9,12 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry, Path as PathMsg
 import numpy as np
+from p3at_nmpc.app.launcher import NodeGroup, NodeSpec
+from p3at_nmpc.app.params_file import load_parameters
 from p3at_nmpc.config import ConfigError, from_values, SharedConfig
 from p3at_nmpc.control.nmpc import NmpcConfig, NmpcController
-from p3at_nmpc.control.supervision import TrackingMonitor, TrajectoryClock
-from p3at_nmpc.launcher import NodeGroup, NodeSpec
+from p3at_nmpc.loop.supervision import TrackingMonitor, TrajectoryClock
 from p3at_nmpc.ros.conversions import odometry_msg, pose_from_odometry, stamp_to_seconds
-from p3at_nmpc.yaml_config import load_parameters
 import pytest
 import rclpy
 from rclpy.duration import Duration

@@ -5,10 +5,10 @@ from hypothesis import strategies as st
 import numpy as np
 from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.control.dfl import DflConfig, DflController
-from p3at_nmpc.control.supervision import SupervisedController
 from p3at_nmpc.interfaces import Controller
+from p3at_nmpc.loop.simulation import Simulation, TrueState
+from p3at_nmpc.loop.supervision import SupervisedController
 from p3at_nmpc.obstacles import Obstacle, plan_detour
-from p3at_nmpc.simulation import Simulation, TrueState
 from p3at_nmpc.trajectory import Circle
 import pytest
 

@@ -25,9 +25,9 @@ from p3at_nmpc.estimation.consistency import LOCKOUT_SAMPLES
 from p3at_nmpc.estimation.ekf import Ekf
 from p3at_nmpc.estimation.mhe import ACTUATOR_FAULT, Mhe
 from p3at_nmpc.interfaces import Measurement
+from p3at_nmpc.loop.simulation import SimResult, Simulation
 from p3at_nmpc.model import wrap_angle
 from p3at_nmpc.plant import Plant, PlantConfig
-from p3at_nmpc.simulation import SimResult, Simulation
 from p3at_nmpc.trajectory import make_trajectory
 import pytest
 from scipy.stats import chi2

@@ -17,8 +17,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 import numpy as np
+from p3at_nmpc.app.launcher import NodeGroup, NodeSpec
 from p3at_nmpc.estimation.mhe import ACTUATOR_FAULT
-from p3at_nmpc.launcher import NodeGroup, NodeSpec
 from p3at_nmpc.model import landmark_measurement_np
 from p3at_nmpc.ros.conversions import (heading_msg, landmarks_msg, pose_from_odometry,
                                        seconds_to_stamp)

@@ -29,12 +29,12 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry, Path as PathMsg
 import numpy as np
+from p3at_nmpc.app.launcher import NodeGroup, NodeProcess, NodeSpec
+from p3at_nmpc.app.params_file import load_parameters
 from p3at_nmpc.config import from_values, SharedConfig
 from p3at_nmpc.control.nmpc import NmpcConfig, NmpcController
-from p3at_nmpc.launcher import NodeGroup, NodeProcess, NodeSpec
 from p3at_nmpc.plant import PlantConfig
 from p3at_nmpc.ros.conversions import pose_from_odometry, stamp_to_seconds
-from p3at_nmpc.yaml_config import load_parameters
 import pytest
 from rosprobe import nonfinite, Probe
 

@@ -2,12 +2,12 @@
 Bad-input fuzzing of every parameter validator (issue 6).
 
 - :func:`p3at_nmpc.config.validate_value`, for every parameter of every node of
-  :data:`p3at_nmpc.nodes.NODE_SECTIONS`: any value (NaN, Inf, 1e300, huge integers, empty,
+  :data:`p3at_nmpc.app.nodes.NODE_SECTIONS`: any value (NaN, Inf, 1e300, huge integers, empty,
   over-long and nested lists, strings, bytes, None, mappings) either comes back within the
   documented type and range, or is refused with a :class:`~p3at_nmpc.config.ConfigError`
   whose message is one line naming the parameter -- never another exception;
 - :func:`p3at_nmpc.config.from_values` for every config class (the relations between fields
-  included), and :func:`p3at_nmpc.nodes.route_overrides` (``p3at launch --set``), likewise;
+  included), and :func:`p3at_nmpc.app.nodes.route_overrides` (``p3at launch --set``), likewise;
 - runtime changes through a real node's set-parameters callback, for every node: a refused
   change keeps the running configuration (the very object) and the parameter's value, an
   accepted one yields a valid configuration holding the validated value, a parameter that
@@ -37,9 +37,9 @@ from fuzz_strategies import (BUDGETS, check_diagnostics, check_estimate, describ
 from geometry_msgs.msg import Twist
 from hypothesis import strategies as st
 import numpy as np
+from p3at_nmpc.app.nodes import _load, NODE_SECTIONS, node_specs, route_overrides
 from p3at_nmpc.config import (ConfigError, from_values, param_specs, ParamSpec, to_values,
                               validate_value)
-from p3at_nmpc.nodes import _load, NODE_SECTIONS, node_specs, route_overrides
 from p3at_nmpc.ros.conversions import odometry_msg
 from p3at_nmpc.ros.dfl_node import DflNode
 from p3at_nmpc.ros.ekf_node import EkfNode

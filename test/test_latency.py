@@ -1,7 +1,7 @@
-"""The controllers' latency compensation (p3at_nmpc.control.latency)."""
+"""The controllers' latency compensation (p3at_nmpc.loop.commands)."""
 
 import numpy as np
-from p3at_nmpc.control.latency import CommandHistory
+from p3at_nmpc.loop.commands import CommandHistory
 from p3at_nmpc.model import rk4_np
 import pytest
 

@@ -32,7 +32,7 @@ def _our_node_processes() -> list[int]:
 
 
 def _launch(out: Path, *options: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, '-m', 'p3at_nmpc.cli', 'launch', '--out', str(out),
+    return subprocess.run([sys.executable, '-m', 'p3at_nmpc.app.cli', 'launch', '--out', str(out),
                            *options], capture_output=True, text=True, timeout=400)
 
 

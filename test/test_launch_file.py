@@ -8,7 +8,7 @@ test_colcon_build checks that it is installed into share/p3at_nmpc/launch).
 import ast
 from pathlib import Path
 
-from p3at_nmpc.launcher import EXECUTABLES
+from p3at_nmpc.app.launcher import EXECUTABLES
 
 ROOT = Path(__file__).resolve().parents[1]
 LAUNCH = ROOT / 'launch' / 'p3at_nmpc.launch.py'

@@ -50,14 +50,14 @@ from geometry_msgs.msg import Twist
 from mcap.reader import make_reader
 from nav_msgs.msg import Odometry, Path as PathMsg
 import numpy as np
+from p3at_nmpc.app.launcher import EXECUTABLES, NodeGroup, NodeProcess, NodeSpec
+from p3at_nmpc.app.params_file import load_parameters
 from p3at_nmpc.config import from_values, SharedConfig
 from p3at_nmpc.control.nmpc import NmpcConfig, NmpcController
-from p3at_nmpc.launcher import EXECUTABLES, NodeGroup, NodeProcess, NodeSpec
-from p3at_nmpc.metrics import compute_metrics, path_distance
+from p3at_nmpc.evaluation.metrics import compute_metrics, path_distance
+from p3at_nmpc.loop.simulation import SimResult
 from p3at_nmpc.obstacles import clearance
 from p3at_nmpc.report.bag_run import read_run
-from p3at_nmpc.simulation import SimResult
-from p3at_nmpc.yaml_config import load_parameters
 import pytest
 import rclpy
 from rclpy.context import Context

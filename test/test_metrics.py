@@ -4,10 +4,11 @@ import json
 import math
 
 import numpy as np
-from p3at_nmpc.metrics import (ALL_COLUMNS, compute_metrics, DEFAULT_COLUMNS, markdown_table,
-                               Metrics, path_distance, summarise, World)
+from p3at_nmpc.evaluation.metrics import (ALL_COLUMNS, compute_metrics, DEFAULT_COLUMNS,
+                                          markdown_table, Metrics, path_distance, summarise,
+                                          World)
+from p3at_nmpc.loop.simulation import SimResult
 from p3at_nmpc.obstacles import clearance, Obstacle
-from p3at_nmpc.simulation import SimResult
 from p3at_nmpc.trajectory import Circle
 import pytest
 from scipy import stats

@@ -1,21 +1,21 @@
 """Tests of the NMPC (23): the RTI against ipopt, the warm start, closed loops, failures."""
 
 import numpy as np
+from p3at_nmpc.app.nodes import default_params_file
+from p3at_nmpc.app.sim_command import simulate
 from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.control.avoidance import AvoidanceCheck, backoff_slack
 from p3at_nmpc.control.converged import ConvergedSolver
 from p3at_nmpc.control.nmpc import NmpcConfig, NmpcController
 from p3at_nmpc.control.ocp import obstacle_slots, OcpSpec, TrackingOcp
 from p3at_nmpc.control.rti import build_rti
-from p3at_nmpc.control.supervision import SupervisedController
 from p3at_nmpc.control.warmstart import PlanShift, SideCommitment
-from p3at_nmpc.fastcall import BufferedFunction
 from p3at_nmpc.interfaces import Controller
-from p3at_nmpc.nodes import default_params_file
+from p3at_nmpc.loop.simulation import Simulation
+from p3at_nmpc.loop.supervision import SupervisedController
+from p3at_nmpc.numerics.fastcall import BufferedFunction
 from p3at_nmpc.obstacles import Obstacle
 from p3at_nmpc.plant import PlantConfig
-from p3at_nmpc.sim_command import simulate
-from p3at_nmpc.simulation import Simulation
 from p3at_nmpc.trajectory import Circle, make_trajectory
 import pytest
 

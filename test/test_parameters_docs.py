@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from p3at_nmpc.app.nodes import NODE_SECTIONS, node_specs, parameter_tables, route_overrides
+from p3at_nmpc.app.params_file import load_parameters, parse_assignment
 from p3at_nmpc.config import ConfigError, validate_value
-from p3at_nmpc.nodes import NODE_SECTIONS, node_specs, parameter_tables, route_overrides
-from p3at_nmpc.yaml_config import load_parameters, parse_assignment
 import pytest
 import yaml
 
@@ -58,7 +58,7 @@ def test_readme_holds_the_current_parameter_tables():
     start = readme.index('\n', start) + 1
     end = readme.index('<!-- end of parameter tables -->')
     assert readme[start:end].strip() == parameter_tables().strip(), \
-        'README parameter tables are stale: regenerate with python -m p3at_nmpc.nodes'
+        'README parameter tables are stale: regenerate with python -m p3at_nmpc.app.nodes'
 
 
 def test_overrides_go_only_to_nodes_that_declare_them():

@@ -10,7 +10,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 import numpy as np
-from p3at_nmpc.launcher import NodeGroup, NodeSpec, overrides_yaml
+from p3at_nmpc.app.launcher import NodeGroup, NodeSpec, overrides_yaml
 from p3at_nmpc.model import landmark_measurement_np, rk4_np
 from p3at_nmpc.ros.conversions import (parse_heading, parse_landmarks, pose_from_odometry,
                                        stamp_to_seconds)

@@ -9,13 +9,13 @@ import json
 import math
 
 import numpy as np
-from p3at_nmpc import cli
+from p3at_nmpc.app import cli
 from p3at_nmpc.bag.reader import BagReadError
-from p3at_nmpc.metrics import ALL_COLUMNS, compute_metrics, World
+from p3at_nmpc.evaluation.metrics import ALL_COLUMNS, compute_metrics, World
+from p3at_nmpc.loop.simulation import SimResult
 from p3at_nmpc.obstacles import clearance, Obstacle
 from p3at_nmpc.report import read_run, report_bag, write_report
 from p3at_nmpc.report.figures import FIGURES
-from p3at_nmpc.simulation import SimResult
 from p3at_nmpc.trajectory import Circle
 import pytest
 from rosbags.rosbag2 import StoragePlugin, Writer

@@ -3,8 +3,8 @@
 import numpy as np
 from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.interfaces import ControlInfo, Controller, Estimator, Measurement
+from p3at_nmpc.loop.simulation import Feedforward, SimResult, Simulation, TrueState
 from p3at_nmpc.plant import PlantConfig
-from p3at_nmpc.simulation import Feedforward, SimResult, Simulation, TrueState
 from p3at_nmpc.trajectory import Circle
 import pytest
 

@@ -2,7 +2,7 @@
 Benchmarks behind ``p3at bench``: per-step solve times beside baselines of the same run.
 
 Each benchmark module exposes ``run(quick: bool = False) -> dict[str, dict[str, float]]``
-mapping a setup name to the :func:`p3at_nmpc.timing.timing_stats` figures of that setup
+mapping a setup name to the :func:`p3at_nmpc.evaluation.timing.timing_stats` figures of that setup
 (plus any extra figures, such as a ratio to the baseline or a tracking RMS).
 """
 

@@ -29,9 +29,9 @@ import numpy as np
 
 from ..config import SharedConfig
 from ..control.nmpc import NmpcConfig, NmpcController
+from ..evaluation.timing import timing_stats
 from ..interfaces import ControlInfo
-from ..simulation import Simulation
-from ..timing import timing_stats
+from ..loop.simulation import Simulation
 from ..trajectory import make_trajectory
 
 __all__ = ['run', 'paper_problem', 'SETUPS']

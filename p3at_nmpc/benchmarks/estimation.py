@@ -21,8 +21,8 @@ from . import format_table
 from ..config import SharedConfig
 from ..estimation.ekf import Ekf
 from ..estimation.mhe import Mhe, MheConfig
+from ..evaluation.timing import timing_stats
 from ..plant import Plant, PlantConfig
-from ..timing import timing_stats
 from ..trajectory import make_trajectory
 
 __all__ = ['run']

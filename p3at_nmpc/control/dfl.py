@@ -37,9 +37,9 @@ from typing import Sequence
 import numpy as np
 
 from .guards import valid_input
-from .loop_config import LoopConfig
 from ..config import param, SharedConfig
 from ..interfaces import ControlInfo
+from ..loop.loop_config import LoopConfig
 from ..obstacles import Detour, Obstacle, obstacles_from_config, plan_detour
 from ..trajectory import make_trajectory, Trajectory
 

@@ -54,16 +54,16 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from .avoidance import AvoidanceCheck, Blocked, RELEASE_SAMPLES
-from .codegen import Compiled, compiled
 from .converged import ConvergedSolver
 from .guards import MAX_TIME, valid_input
-from .loop_config import LoopConfig
 from .ocp import obstacle_slots, OcpSpec, TrackingOcp
 from .rti import build_rti
 from .warmstart import PlanShift, SideCommitment
 from ..config import param, SharedConfig
-from ..fastcall import BufferedFunction
 from ..interfaces import ControlInfo
+from ..loop.loop_config import LoopConfig
+from ..numerics.codegen import Compiled, compiled
+from ..numerics.fastcall import BufferedFunction
 from ..obstacles import Obstacle, obstacles_from_config
 from ..trajectory import make_trajectory, Trajectory
 

@@ -4,7 +4,7 @@ One Gauss-Newton real-time iteration of the OCP (23) as a single CasADi Function
 ``rti([p; X; U; S]) -> [X+; U+; S+]`` linearises the OCP of :mod:`.ocp` at the guess
 ``(X, U, S)`` and returns the guess plus the full step of the resulting QP.  Everything
 happens inside one Function call (about 1 us of Python overhead through
-:class:`~p3at_nmpc.fastcall.BufferedFunction`), which is code generated and
+:class:`~p3at_nmpc.numerics.fastcall.BufferedFunction`), which is code generated and
 compiled once (:mod:`.codegen`):
 
 1. Linearisation: ``A_k, B_k`` of the RK4 map, the gaps ``c_k = F(x_k, u_k) - x_{k+1}``,

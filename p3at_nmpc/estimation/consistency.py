@@ -48,8 +48,8 @@ from .kalman import innovations
 from .models import (EstimationModel, landmark_positions, measurement_function,
                      measurement_variances, N_NOISE, noise_parameters)
 from ..config import param, SharedConfig
-from ..fastcall import BufferedFunction, FUNCTION_OPTIONS
 from ..model import NX
+from ..numerics.fastcall import BufferedFunction, FUNCTION_OPTIONS
 
 __all__ = ['ConsistencyConfig', 'Consistency', 'Localisable',
            'PoseFix', 'Screening', 'LOCKOUT_SAMPLES',

@@ -8,7 +8,7 @@ correction fuses the heading and the range and bearing of any subset of landmark
 angle innovations wrapped, in Joseph form (:mod:`p3at_nmpc.estimation.kalman`).
 
 Predict and correct are one CasADi Function each, evaluated in place on numpy buffers
-(:mod:`p3at_nmpc.fastcall`): a few microseconds per step.
+(:mod:`p3at_nmpc.numerics.fastcall`): a few microseconds per step.
 
 Time: the estimate refers to :attr:`Ekf.t` (``t0`` at start, advanced by :meth:`predict`).
 A measurement of that time is fused; a later one is first predicted to, holding the last
@@ -37,9 +37,9 @@ from .models import (control_variances, dynamics_function, EstimationModel, land
                      measurement_function, measurement_variances, N_NOISE, noise_parameters,
                      UNICYCLE)
 from ..config import param, SharedConfig
-from ..fastcall import BufferedFunction, FUNCTION_OPTIONS
 from ..interfaces import Measurement
 from ..model import ca_wrap_angle, NX
+from ..numerics.fastcall import BufferedFunction, FUNCTION_OPTIONS
 
 __all__ = ['EkfConfig', 'Ekf']
 

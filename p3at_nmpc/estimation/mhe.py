@@ -54,9 +54,9 @@ from .mhe_problem import marginalise_function, MheLayout, nlp, rti_function
 from .mhe_window import MheWindow
 from .models import EstimationModel, landmark_positions, noise_parameters, UNICYCLE
 from ..config import param, SharedConfig
-from ..fastcall import BufferedFunction
 from ..interfaces import Measurement
 from ..model import NU, NX
+from ..numerics.fastcall import BufferedFunction
 
 __all__ = ['MheConfig', 'Mhe', 'ACTUATOR_FAULT']
 

@@ -58,8 +58,8 @@ from .consistency import gate_distances, gated_mask
 from .kalman import information_update, innovations, time_update
 from .models import (control_variances, dynamics_function, EstimationModel,
                      measurement_function, measurement_variances, N_NOISE)
-from ..fastcall import FUNCTION_OPTIONS
 from ..model import NU, NX
+from ..numerics.fastcall import FUNCTION_OPTIONS
 
 __all__ = ['MheLayout', 'rti_function', 'nlp', 'marginalise_function', 'soft_variances']
 

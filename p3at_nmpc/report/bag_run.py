@@ -1,5 +1,5 @@
 """
-Rebuild a :class:`~p3at_nmpc.simulation.SimResult` from a recorded rosbag2 (MCAP) run.
+Rebuild a :class:`~p3at_nmpc.loop.simulation.SimResult` from a recorded rosbag2 (MCAP) run.
 
 The bag is read through the project's independent reader (``rosbags``,
 :func:`p3at_nmpc.bag.reader.read_bag`), which shares no code with the bag writer.  Topics
@@ -47,10 +47,10 @@ import numpy as np
 
 from ..bag.reader import BagReadError, read_bag
 from ..config import SharedConfig
-from ..metrics import World
+from ..evaluation.metrics import World
+from ..loop.simulation import SimResult
 from ..model import wrap_angle
 from ..obstacles import clearance, Obstacle
-from ..simulation import SimResult
 
 __all__ = ['BagRun', 'read_run', 'TOPICS']
 

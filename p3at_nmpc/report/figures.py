@@ -25,8 +25,8 @@ from matplotlib.patches import Circle
 import numpy as np
 
 from ..config import SharedConfig
-from ..metrics import ALL_COLUMNS, compute_metrics, markdown_table, Metrics, World
-from ..simulation import SimResult
+from ..evaluation.metrics import ALL_COLUMNS, compute_metrics, markdown_table, Metrics, World
+from ..loop.simulation import SimResult
 
 __all__ = ['plot_trajectory', 'trajectory_figure', 'controls_figure', 'localisation_figure',
            'compute_time_figure', 'comparison_figure', 'write_report', 'write_json', 'FIGURES']

@@ -16,7 +16,7 @@ at which that message arrived, so the reference starts where the robot is told t
 however late the rest of the system comes up.  It runs only while the loop drives: while the
 node holds the robot still for a fault (no fresh odometry, avoidance infeasible, the solver
 given up, the tracking-error stop) it stands still, and the reference resumes where the
-robot stopped (:mod:`p3at_nmpc.control.supervision`).  After a sensor dropout or an
+robot stopped (:mod:`p3at_nmpc.loop.supervision`).  After a sensor dropout or an
 estimator restart the robot therefore continues the mission at the reference speed, instead
 of sprinting at ``limits.v_max`` after a reference that ran on; the mission ends later by the
 time held.
@@ -24,7 +24,7 @@ time held.
 Latency.  The estimate is the pose at its stamp, the sensor sample, which is up to one control
 period and the transport older than the tick; with ``latency_compensation`` (default) it is
 predicted to the tick under the commands this node sent since
-(:mod:`p3at_nmpc.control.latency`), otherwise the robot runs a few centimetres ahead of the
+(:mod:`p3at_nmpc.loop.commands`), otherwise the robot runs a few centimetres ahead of the
 reference.  The clearance in the diagnostics is that of the predicted pose too.
 
 No odometry yet, or none received for ``odom_timeout`` seconds (measured on the node clock,
@@ -78,8 +78,8 @@ from .conversions import MessageError, odometry_msg, path_msg, pose_from_odometr
 from .node_base import ConfiguredNode, ERROR, OK, WARN
 from ..config import ConfigError, SharedConfig
 from ..control.avoidance import SLACK_TOLERANCE
-from ..control.latency import CommandHistory
-from ..control.supervision import SupervisedController
+from ..loop.commands import CommandHistory
+from ..loop.supervision import SupervisedController
 from ..obstacles import clearance, obstacles_from_config
 
 __all__ = ['ControllerNode']

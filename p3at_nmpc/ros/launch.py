@@ -25,9 +25,9 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 import yaml
 
+from ..app.launcher import NodeGroup, NodeSpec, ros_environment
+from ..app.nodes import add_system_arguments, default_params_file, NODE_NAMES, route_overrides
 from ..config import ConfigError
-from ..launcher import NodeGroup, NodeSpec, ros_environment
-from ..nodes import add_system_arguments, default_params_file, NODE_NAMES, route_overrides
 
 __all__ = ['add_arguments', 'run']
 

@@ -7,8 +7,8 @@ import json
 from pathlib import Path
 import sys
 
-from . import report_bag
 from ..bag.reader import BagReadError
+from ..report import report_bag
 
 __all__ = ['add_arguments', 'run']
 

@@ -17,10 +17,10 @@ __all__ = ['main']
 SUBCOMMANDS = {
     'launch': ('p3at_nmpc.ros.launch', 'run the system over real DDS: plant, estimator, '
                                        'controller and recorder as separate processes'),
-    'sim': ('p3at_nmpc.sim_command', 'run one closed loop in-process (no ROS), seeded'),
-    'compare': ('p3at_nmpc.compare', "the paper's four cases over N seeds, in-process"),
-    'report': ('p3at_nmpc.report.command', 'figures and metrics of a recorded bag'),
-    'bench': ('p3at_nmpc.benchmarks.command', 'per-step solve times beside their baselines'),
+    'sim': ('p3at_nmpc.app.sim_command', 'run one closed loop in-process (no ROS), seeded'),
+    'compare': ('p3at_nmpc.evaluation.compare', "the paper's four cases over N seeds, in-process"),
+    'report': ('p3at_nmpc.app.report_command', 'figures and metrics of a recorded bag'),
+    'bench': ('p3at_nmpc.app.bench_command', 'per-step solve times beside their baselines'),
     'bag-repair': ('p3at_nmpc.bag.repair', 'recover a bag whose recorder was killed'),
 }
 

@@ -7,12 +7,12 @@ import json
 from pathlib import Path
 import sys
 
-from .config import ConfigError, from_values, SharedConfig
 from .factory import make_controller, make_estimator
 from .nodes import add_system_arguments, default_params_file, route_overrides
-from .plant import PlantConfig
-from .simulation import Simulation
-from .yaml_config import load_parameters
+from .params_file import load_parameters
+from ..config import ConfigError, from_values, SharedConfig
+from ..loop.simulation import Simulation
+from ..plant import PlantConfig
 
 __all__ = ['add_arguments', 'run', 'simulate']
 
@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
         print(f'error: {err}', file=sys.stderr)
         return 2
     result = sim.run()
-    from .report.figures import write_report  # matplotlib only when needed
+    from ..report.figures import write_report  # matplotlib only when needed
     title = f'{args.estimator.upper()}-{args.controller.upper()} (in-process)'
     metrics = write_report(result, args.out, title, sim.shared)
     print(f'p3at sim: {title}, {args.duration:g} s, figures and metrics in {args.out}')

@@ -1,21 +1,21 @@
 """
 The paper's four cases (EKF-DFL, MHE-DFL, MHE-NMPC, EKF-NMPC) over seeds: ``p3at compare``.
 
-Every case runs the in-process :class:`~p3at_nmpc.simulation.Simulation` of a named
+Every case runs the in-process :class:`~p3at_nmpc.loop.simulation.Simulation` of a named
 :class:`Scenario` for each seed, with common random numbers: a seed is the plant's seed, so
 the same seed gives every case the same actuator and sensor noise draws (the true paths then
 differ only through the controls).  Runs are spread over worker processes; the figures of each
-case are reduced to :class:`~p3at_nmpc.metrics.Metrics` in the worker, and the mean with its
-95 % confidence interval over seeds is reported per case.
+case are reduced to :class:`~p3at_nmpc.evaluation.metrics.Metrics` in the worker, and the
+mean with its 95 % confidence interval over seeds is reported per case.
 
 A scenario is data: a name, a description and parameter overrides keyed by node name
 (``'/**'`` for the shared parameters every node reads) over the parameter file, normally
 ``config/p3at.yaml``.  An override must name a parameter its node declares
-(:func:`p3at_nmpc.nodes.node_specs`), so that a renamed parameter fails loudly instead of
+(:func:`p3at_nmpc.app.nodes.node_specs`), so that a renamed parameter fails loudly instead of
 leaving a scenario silently at its defaults.
 
 The estimators and controllers are built by a *builder*, by default through
-:mod:`p3at_nmpc.factory` from the nodes' parameter values (node names ``ekf_estimator``,
+:mod:`p3at_nmpc.app.factory` from the nodes' parameter values (node names ``ekf_estimator``,
 ``mhe_estimator``, ``nmpc_controller``, ``dfl_controller``); the cases and the builder are
 arguments, so that other combinations or stand-ins run the same way.
 """
@@ -31,15 +31,15 @@ import sys
 import time
 from typing import Any, Callable, Mapping, Sequence, TextIO
 
-from .config import ConfigError, from_values, param_specs, SharedConfig
-from .interfaces import Controller, Estimator
 from .metrics import (compute_metrics, DEFAULT_COLUMNS, markdown_table, Metrics, summarise,
                       Summary, World)
-from .nodes import default_params_file, node_specs
-from .plant import Plant, PlantConfig
-from .report.figures import comparison_figure, write_json, write_report
-from .simulation import SimResult, Simulation
-from .yaml_config import load_parameters
+from ..app.nodes import default_params_file, node_specs
+from ..app.params_file import load_parameters
+from ..config import ConfigError, from_values, param_specs, SharedConfig
+from ..interfaces import Controller, Estimator
+from ..loop.simulation import SimResult, Simulation
+from ..plant import Plant, PlantConfig
+from ..report.figures import comparison_figure, write_json, write_report
 
 __all__ = ['Case', 'PAPER_CASES', 'Scenario', 'SCENARIOS', 'ESTIMATOR_NODES',
            'CONTROLLER_NODES', 'PLANT_NODE', 'node_values', 'factory_builder', 'Comparison',
@@ -120,8 +120,8 @@ Builder = Callable[[Case, SharedConfig, Mapping[str, Mapping[str, Any]]], Built]
 
 def factory_builder(case: Case, shared: SharedConfig,
                     values: Mapping[str, Mapping[str, Any]]) -> Built:
-    """Build the case's controller and estimator through :mod:`p3at_nmpc.factory`."""
-    from . import factory  # the nodes' factory; imported here so that stand-ins need none
+    """Build the case's controller and estimator through :mod:`p3at_nmpc.app.factory`."""
+    from ..app import factory  # the nodes' factory; imported here so that stand-ins need none
     estimator = factory.make_estimator(case.estimator, shared,
                                        values[ESTIMATOR_NODES[case.estimator]])
     controller = factory.make_controller(case.controller, shared,

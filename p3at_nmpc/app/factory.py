@@ -10,8 +10,8 @@ from __future__ import annotations
 import importlib
 from typing import Any, Mapping
 
-from .config import from_values, SharedConfig
-from .interfaces import Controller, Estimator
+from ..config import from_values, SharedConfig
+from ..interfaces import Controller, Estimator
 
 __all__ = ['ESTIMATORS', 'CONTROLLERS', 'make_estimator', 'make_controller']
 

@@ -7,7 +7,7 @@ import importlib
 import json
 from pathlib import Path
 
-from . import format_table
+from ..benchmarks import format_table
 
 __all__ = ['add_arguments', 'run']
 

@@ -16,11 +16,11 @@ from typing import Callable
 
 import numpy as np
 
-from .config import SharedConfig
-from .interfaces import ControlInfo, Controller, Estimator, Measurement
-from .model import wrap_angle
-from .plant import Plant, PlantConfig
-from .trajectory import make_trajectory, Trajectory
+from ..config import SharedConfig
+from ..interfaces import ControlInfo, Controller, Estimator, Measurement
+from ..model import wrap_angle
+from ..plant import Plant, PlantConfig
+from ..trajectory import make_trajectory, Trajectory
 
 __all__ = ['TrueState', 'Feedforward', 'SimResult', 'Simulation']
 

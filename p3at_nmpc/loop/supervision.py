@@ -2,7 +2,7 @@
 The control loop's supervision: the trajectory clock and the tracking-error monitor.
 
 Both controller nodes (:mod:`p3at_nmpc.ros.controller_node`) run their controller through a
-:class:`SupervisedController`; so can :class:`~p3at_nmpc.simulation.Simulation`, since it is a
+:class:`SupervisedController`; so can :class:`~p3at_nmpc.loop.simulation.Simulation`, since it is a
 :class:`~p3at_nmpc.interfaces.Controller` whose time argument is the loop's time.
 
 Trajectory clock (:class:`TrajectoryClock`).  The reference is a schedule: ``t`` counts from

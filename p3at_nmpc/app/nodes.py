@@ -13,9 +13,9 @@ import importlib
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
-from .config import ConfigError, param_specs, ParamSpec, validate_value
 from .launcher import EXECUTABLES
-from .yaml_config import parse_assignment
+from .params_file import parse_assignment
+from ..config import ConfigError, param_specs, ParamSpec, validate_value
 
 __all__ = ['NODE_NAMES', 'NODE_SECTIONS', 'node_specs', 'route_overrides',
            'default_params_file', 'parameter_tables', 'add_system_arguments']
@@ -91,7 +91,7 @@ def add_system_arguments(parser: argparse.ArgumentParser) -> None:
 
 def default_params_file() -> Path:
     """``config/p3at.yaml`` of the source tree, or of the installed package share."""
-    source = Path(__file__).resolve().parents[1] / 'config' / 'p3at.yaml'
+    source = Path(__file__).resolve().parents[2] / 'config' / 'p3at.yaml'
     if source.is_file():
         return source
     from ament_index_python.packages import get_package_share_directory

@@ -16,7 +16,7 @@ from typing import Any, Mapping, Sequence
 
 import yaml
 
-from .config import ConfigError
+from ..config import ConfigError
 
 __all__ = ['load_parameters', 'parse_assignment']
 
