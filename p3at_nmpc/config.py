@@ -6,7 +6,8 @@ Every configurable number of the package is a field of a frozen dataclass declar
 a description, an allowed range or set of choices, and whether it may change at run time.
 The simulation reads these dataclasses from the YAML file directly
 (:mod:`p3at_nmpc.app.params_file`); the nodes declare one ROS parameter per field
-(:mod:`p3at_nmpc.ros.node_base`).  So the schema, its defaults, its validation and its documentation live in exactly one place.
+(:mod:`p3at_nmpc.ros.node_base`).  So the schema, its defaults, its validation and its
+documentation live in exactly one place.
 
 Validation returns a one-line message naming the parameter, the value and the allowed range,
 so that a node can print it and exit without a traceback.
