@@ -17,9 +17,13 @@ from launch.actions import DeclareLaunchArgument
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
+from p3at_nmpc.app import roster
 
-ESTIMATORS = {'ekf': ('ekf_node', 'ekf_estimator'), 'mhe': ('mhe_node', 'mhe_estimator')}
-CONTROLLERS = {'nmpc': ('nmpc_node', 'nmpc_controller'), 'dfl': ('dfl_node', 'dfl_controller')}
+#: Command-line key -> (executable, node name), from the package's roster.
+ESTIMATORS = {e.key: (e.executable, e.node) for e in roster.ROSTER if e.role == 'estimator'}
+CONTROLLERS = {e.key: (e.executable, e.node) for e in roster.ROSTER if e.role == 'controller'}
+PLANT = roster.entry('plant_node')
+RECORDER = roster.entry('recorder_node')
 
 
 def _chosen(argument, key, executable, name, params, namespace, use_sim_time):
@@ -51,10 +55,10 @@ def generate_launch_description():
         DeclareLaunchArgument('record', default_value='true',
                               description='record every topic with recorder_node'),
     ]
-    nodes = [Node(package='p3at_nmpc', executable='plant_node', name='p3at_plant',
+    nodes = [Node(package='p3at_nmpc', executable=PLANT.executable, name=PLANT.node,
                   namespace=namespace, parameters=[params, {'use_sim_time': use_sim_time}],
                   output='screen'),
-             Node(package='p3at_nmpc', executable='recorder_node', name='p3at_recorder',
+             Node(package='p3at_nmpc', executable=RECORDER.executable, name=RECORDER.node,
                   namespace=namespace, parameters=[params, {'use_sim_time': use_sim_time}],
                   output='screen', condition=IfCondition(LaunchConfiguration('record')))]
     for key, (executable, name) in ESTIMATORS.items():

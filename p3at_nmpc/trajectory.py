@@ -69,6 +69,18 @@ class Trajectory:
         """Return the reference heading thr = atan2(yr', xr') (17)."""
         return np.arctan2(dy, dx)
 
+    def nearest_time(self, point: np.ndarray, around: float, resolution: float = 0.02) -> float:
+        """
+        Return the time whose reference position lies nearest to ``point`` (2,).
+
+        Searched within half a period of ``around`` (a minute either way of an open curve),
+        never before 0, every ``resolution`` seconds.
+        """
+        half = 0.5 * self.period if np.isfinite(self.period) else 60.0
+        times = np.arange(max(0.0, around - half), around + half + resolution, resolution)
+        r = self(times)
+        return float(times[int(np.argmin(np.hypot(r.x - point[0], r.y - point[1])))])
+
     def path(self, samples: int = 200, duration: float | None = None) -> np.ndarray:
         """Return ``samples`` reference poses (samples, 3) over one period (or ``duration``)."""
         span = duration if duration is not None else self.period

@@ -20,19 +20,9 @@ from typing import IO, Mapping, Sequence
 
 import yaml
 
-__all__ = ['EXECUTABLES', 'ros_environment', 'NodeSpec', 'NodeProcess', 'NodeGroup',
-           'overrides_yaml']
+from . import roster
 
-#: Console-script name -> (module, node name), as declared in setup.py (DESIGN section 3).
-EXECUTABLES = {
-    'plant_node': ('p3at_nmpc.ros.plant_node', 'p3at_plant'),
-    'ekf_node': ('p3at_nmpc.ros.ekf_node', 'ekf_estimator'),
-    'mhe_node': ('p3at_nmpc.ros.mhe_node', 'mhe_estimator'),
-    'nmpc_node': ('p3at_nmpc.ros.nmpc_node', 'nmpc_controller'),
-    'dfl_node': ('p3at_nmpc.ros.dfl_node', 'dfl_controller'),
-    'recorder_node': ('p3at_nmpc.ros.recorder_node', 'p3at_recorder'),
-}
-
+__all__ = ['ros_environment', 'NodeSpec', 'NodeProcess', 'NodeGroup', 'overrides_yaml']
 
 def ros_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
     """Return the environment for a node: discovery on localhost, the ament index set."""
@@ -69,8 +59,8 @@ class NodeSpec:
 
     @property
     def node_name(self) -> str:
-        """Return the node's name (DESIGN section 3)."""
-        return EXECUTABLES[self.executable][1]
+        """Return the node's name (the roster's)."""
+        return roster.entry(self.executable).node
 
     def command(self, overrides_file: str | os.PathLike | None = None) -> list[str]:
         """
@@ -79,10 +69,11 @@ class NodeSpec:
         ``overrides_file`` holds :attr:`parameters` (see :func:`overrides_yaml`); it is
         passed after the other parameter files, so that it wins.
         """
-        if self.executable not in EXECUTABLES:
-            raise ValueError(f'unknown executable {self.executable!r}; '
-                             f'known: {", ".join(EXECUTABLES)}')
-        cmd = [sys.executable, '-m', EXECUTABLES[self.executable][0], '--ros-args']
+        try:
+            module = roster.entry(self.executable).module
+        except KeyError as err:
+            raise ValueError(err.args[0]) from None
+        cmd = [sys.executable, '-m', module, '--ros-args']
         for f in list(self.params_files) + ([overrides_file] if overrides_file else []):
             cmd += ['--params-file', str(f)]
         for old, new in self.remaps.items():

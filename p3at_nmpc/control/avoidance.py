@@ -52,7 +52,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..obstacles import Obstacle
+from ..obstacles import Obstacle, penetration
 
 __all__ = ['AvoidanceCheck', 'Blocked', 'backoff_slack', 'DEPTH_TOLERANCE',
            'RELEASE_SAMPLES', 'SLACK_TOLERANCE']
@@ -117,8 +117,6 @@ class AvoidanceCheck:
         """Take the obstacles in slot order (the first ``len(obstacles)`` slots)."""
         self.obstacles = tuple(obstacles)
         self.backoff = np.array([backoff_slack(o.epsilon) for o in self.obstacles])
-        self._centres = np.array([[o.x, o.y] for o in self.obstacles]).reshape(-1, 2)
-        self._inflated = np.array([o.inflated_radius for o in self.obstacles])
         #: The smallest slack that can trip the check (inf without obstacles).
         self.threshold = (float(self.backoff.min()) + SLACK_TOLERANCE if len(self.backoff)
                           else math.inf)
@@ -144,9 +142,9 @@ class AvoidanceCheck:
         over = slack[:n] > self.backoff + SLACK_TOLERANCE
         if not over.any():
             return None
-        now = max(float(self._depth(x_hat[None, :2]).max()), 0.0)
+        now = max(float(penetration(x_hat[:2], self.obstacles).max()), 0.0)
         points, times = self._checked_points(x_hat, X, U)
-        depth = self._depth(points)  # (points, obstacles)
+        depth = penetration(points, self.obstacles)  # (points, obstacles)
         deeper = depth.max(axis=1) > now + DEPTH_TOLERANCE
         if not deeper.any():
             return None
@@ -156,12 +154,6 @@ class AvoidanceCheck:
             i = int(np.flatnonzero(over)[np.argmax(depth[k][over])])
         return Blocked(i, self.obstacles[i], float(slack[i]), float(self.backoff[i]),
                        float(times[k]))
-
-    def _depth(self, points: np.ndarray) -> np.ndarray:
-        """Return how deep each point (K, 2) lies in each inflated obstacle (K, n) [m]."""
-        d = np.hypot(points[:, None, 0] - self._centres[:, 0],
-                     points[:, None, 1] - self._centres[:, 1])
-        return self._inflated - d
 
     def _checked_points(self, x_hat: np.ndarray, X: np.ndarray,
                         U: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

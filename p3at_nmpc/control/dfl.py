@@ -17,14 +17,20 @@ law drives forward only, as the paper's bounds ``0 <= v`` do.  A pose or time th
 finite or out of range (:func:`.guards.valid_input`) gets zero velocity and the status
 ``invalid_input``.
 
-Near an obstacle the reference is replaced by the detour of Fig. 2
-(:class:`p3at_nmpc.obstacles.Detour`): from the moment the nominal reference enters the
-circle of radius ``r_o + d1 + d2`` until it leaves it, the law tracks a path that goes in to
-the circle of radius ``r_o + d1``, round it and back out, in the nominal's time.  One detour
-is followed at a time.  ``ControlInfo.reference`` stays the nominal reference (DESIGN
+Near an obstacle the reference is replaced by the detour of Fig. 2, planned from the robot's
+state (:mod:`.detour`): when the robot comes within ``r_o + d1 + d2`` of an obstacle that
+stands in its way, the law tracks a path from where the robot is, with its velocity, in to
+the circle of radius ``r_o + d1`` (never inside the inflated obstacle ``r_o (1 + eps)`` that
+the loop's safety check keeps the robot out of), round it and out to the nominal reference,
+which it rejoins on time.  One detour is followed at a time; it is planned again from the robot's state when
+the robot, lagging (slowed by the safety check, say), has the obstacle between itself and
+the detour's point.  ``ControlInfo.reference`` stays the nominal reference (docs/design.md,
 section 4); ``active_detour`` says when the detour is tracked.  With the paper's gains the
 loop is lightly damped (damping ratio kd / (2 sqrt(kp)) = 0.29), so the robot overshoots the
-detour circle inwards by some centimetres (``test_dfl.py`` states the bound).
+detour circle inwards by some centimetres.
+
+The loop's safety check may slow a command (:mod:`.safety`); :meth:`DflController.applied`
+then sets ``xi`` to the speed really sent, so that the compensator does not wind up.
 """
 
 from __future__ import annotations
@@ -36,18 +42,18 @@ from typing import Sequence
 
 import numpy as np
 
+from .detour import Detour, needs_detour, plan_detour, segment_distance
 from .guards import valid_input
 from ..config import param, SharedConfig
 from ..interfaces import ControlInfo
-from ..loop.loop_config import LoopConfig
-from ..obstacles import Detour, Obstacle, obstacles_from_config, plan_detour
+from ..obstacles import Obstacle, obstacles_from_config
 from ..trajectory import make_trajectory, Trajectory
 
 __all__ = ['DflConfig', 'DflController']
 
 
 @dataclass(frozen=True)
-class DflConfig(LoopConfig):
+class DflConfig:
     """Parameters of the DFL law (24) and of the detour of Fig. 2."""
 
     kp: float = param(1.5, 'proportional gain kp1 = kp2 of (24)', lo=0.0, lo_open=True,
@@ -57,9 +63,9 @@ class DflConfig(LoopConfig):
                           'since w divides by it [m/s]', lo=0.0, lo_open=True, hi=1.0)
     detour_d1: float = param(0.2, 'd1 of Fig. 2: the detour circle lies this far outside '
                              'the obstacle surface [m]', lo=0.0, hi=100.0)
-    detour_d2: float = param(0.5, 'd2 of Fig. 2: the detour starts where the reference '
-                             'comes within r_o + d1 + d2 of the centre [m]', lo=0.0,
-                             lo_open=True, hi=100.0)
+    detour_d2: float = param(0.5, 'd2 of Fig. 2: the detour starts where the robot comes '
+                             'within r_o + d1 + d2 of the centre of an obstacle in its way [m]',
+                             lo=0.0, lo_open=True, hi=100.0)
 
 
 class DflController:
@@ -87,14 +93,13 @@ class DflController:
         self._xi_dot = 0.0
         self._t: float | None = None
         self.detour: Detour | None = None
-        self._clear: set[int] = set()  # obstacles whose zone the reference passes safely
+        self._detoured: Obstacle | None = None  # the obstacle of the detour
 
     def update_config(self, config: DflConfig) -> None:
         """Apply a runtime change of the gains, the guard or the detour sizes."""
         if (config.detour_d1, config.detour_d2) != (self.config.detour_d1,
                                                     self.config.detour_d2):
             self.detour = None
-            self._clear = set()
         self.config = config
 
     def summary(self) -> str:
@@ -107,7 +112,6 @@ class DflController:
         """Replace the obstacles; a detour in progress is dropped."""
         self.obstacles = tuple(obstacles)
         self.detour = None
-        self._clear = set()
 
     def compute(self, x_hat: np.ndarray, t: float) -> tuple[np.ndarray, ControlInfo]:
         """Return the command ``[v, w]`` for pose ``x_hat`` at trajectory time ``t`` [s]."""
@@ -119,7 +123,6 @@ class DflController:
             return np.zeros(2), info
         ref = self.trajectory(t)
         reference = np.array([ref.x, ref.y, ref.theta, ref.v, ref.w], dtype=float)
-        position, velocity, acceleration = self._target(t, ref)
         v_min, v_max, w_max = self.limits
         lo = max(v_min, self.config.xi_min)
         if self._xi is None:
@@ -128,6 +131,7 @@ class DflController:
             self._xi += (t - self._t) * self._xi_dot
         self._xi = min(max(self._xi, lo), v_max)
         self._t = t
+        position, velocity, acceleration = self._target(t, ref, x_hat)
         x, y, theta = x_hat
         c, s = np.cos(theta), np.sin(theta)
         kp, kd = self.config.kp, self.config.kd
@@ -147,27 +151,41 @@ class DflController:
         info.solve_time = time.perf_counter() - start
         return u, info
 
-    def _target(self, t: float, ref) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def applied(self, u: np.ndarray) -> None:
+        """Take the command the loop really sent (the safety check slowed it): ``xi = v``."""
+        v_min, v_max, _ = self.limits
+        self._xi = min(max(float(u[0]), v_min, self.config.xi_min), v_max)
+
+    def _target(self, t: float, ref, pose: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return the point (24) tracks at ``t``: the detour's while one is on, or the nominal."""
+        d1, d2 = self.config.detour_d1, self.config.detour_d2
+        robot = pose[:2]
+        heading = np.array([np.cos(pose[2]), np.sin(pose[2])])
         if self.detour is not None and t > self.detour.t2:
             self.detour = None
-        if self.detour is None:
-            here = np.array([float(ref.x), float(ref.y)])
-            d1, d2 = self.config.detour_d1, self.config.detour_d2
-            for j, obstacle in enumerate(self.obstacles):
-                if np.hypot(*(here - obstacle.center)) >= obstacle.radius + d1 + d2:
-                    self._clear.discard(j)
-                elif j not in self._clear:
-                    self.detour = plan_detour(self._positions, obstacle, t, d1, d2)
-                    if self.detour is not None:
-                        break
-                    self._clear.add(j)
         if self.detour is not None:
-            return self.detour.point(t)
-        return (np.array([ref.x, ref.y], dtype=float), np.array([ref.dx, ref.dy], dtype=float),
+            target = self.detour.point(t)
+            o = self._detoured
+            if segment_distance(robot, target[0], o.center) < o.radius + 0.5 * max(
+                    d1, o.backoff):
+                self.detour = None  # the robot lags: plan again from where it is
+            else:
+                return target
+        nominal = np.array([ref.x, ref.y], dtype=float)
+        speed = max(float(ref.v), self.config.xi_min)
+        for obstacle in sorted(self.obstacles, key=lambda o: np.hypot(*(robot - o.center))):
+            gap = max(d1, obstacle.backoff)  # never inside the inflated obstacle
+            if needs_detour(obstacle, robot, nominal, self._nominal, t, gap, d2, speed):
+                self.detour = plan_detour(obstacle, robot, self._xi * heading, self._nominal,
+                                          t, gap, d2, speed)
+                if self.detour is not None:
+                    self._detoured = obstacle
+                    return self.detour.point(t)
+        return (nominal, np.array([ref.dx, ref.dy], dtype=float),
                 np.array([ref.ddx, ref.ddy], dtype=float))
 
-    def _positions(self, times: np.ndarray) -> np.ndarray:
-        """Nominal reference positions (K, 2) at ``times``."""
+    def _nominal(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Nominal reference positions and velocities (K, 2) at ``times``."""
         r = self.trajectory(times)
-        return np.stack([r.x, r.y], axis=-1)
+        return np.stack([r.x, r.y], axis=-1), np.stack([r.dx, r.dy], axis=-1)

@@ -61,7 +61,6 @@ from .rti import build_rti
 from .warmstart import PlanShift, SideCommitment
 from ..config import param, SharedConfig
 from ..interfaces import ControlInfo
-from ..loop.loop_config import LoopConfig
 from ..numerics.codegen import Compiled, compiled
 from ..numerics.fastcall import BufferedFunction
 from ..obstacles import Obstacle, obstacles_from_config
@@ -73,7 +72,7 @@ _TWO_PI = 2.0 * np.pi
 
 
 @dataclass(frozen=True)
-class NmpcConfig(LoopConfig):
+class NmpcConfig:
     """Parameters of the NMPC (23); the defaults are the paper's real-robot settings."""
 
     horizon_steps: int = param(

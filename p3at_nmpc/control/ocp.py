@@ -54,7 +54,7 @@ import casadi as ca
 import numpy as np
 
 from ..model import ca_wrap_angle, error_state, rk4, unicycle
-from ..obstacles import Obstacle
+from ..obstacles import constraint_19, Obstacle
 
 __all__ = ['OcpSpec', 'TrackingOcp', 'obstacle_slots']
 
@@ -144,8 +144,7 @@ class TrackingOcp:
     @staticmethod
     def obstacle_margin(position, slot):
         """Return (19) without the slack, for an obstacle slot ``[xo, yo, R, active]``."""
-        d = position[0:2] - slot[0:2]
-        return ca.sumsqr(d) / slot[2] ** 2 - 1.0
+        return constraint_19(position[0] - slot[0], position[1] - slot[1], slot[2])
 
     @staticmethod
     def initial_gap(x0, x_node):

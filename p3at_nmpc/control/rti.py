@@ -127,16 +127,20 @@ def _linearisation(ocp: TrackingOcp, x0, ref, obs, Xb, Ub, Sb) -> dict:
     # Rows of (19), linearised at a point p of the plan: h(p) + grad.(sum_j D_j du_j + e) + S
     # + dS >= 0, with D_j = d p / d du_j and e what the free response moves p by.
     rows, lba = [], []
+    position = ca.SX.sym('p', 2)
+    slot = ca.SX.sym('slot', 4)
+    h19 = ocp.obstacle_margin(position, slot)
+    margin = ca.Function('margin_19', [position, slot], [h19, ca.jacobian(h19, position)])
 
     def rows_19(point, sensitivities: dict, free) -> None:
         for j in range(m):
-            grad = 2.0 / obs[2, j] ** 2 * (point[0:2] - obs[0:2, j]).T
+            h, grad = margin(point[0:2], obs[:, j])
             row = ca.SX(1, nz)
             for jj, d in sensitivities.items():
                 row[0, 2 * jj:2 * jj + 2] = grad @ d
             row[0, 2 * n + j] = 1.0
             rows.append(row)
-            bound = -(ocp.obstacle_margin(point, obs[:, j]) + grad @ free + Sb[j])
+            bound = -(h + grad @ free + Sb[j])
             lba.append(ca.if_else(obs[3, j] > 0.5, bound, -ca.inf))
 
     for k in range(1, n + 1):  # at the nodes: p = x_k

@@ -1,23 +1,22 @@
 """
 The paper's four cases (EKF-DFL, MHE-DFL, MHE-NMPC, EKF-NMPC) over seeds: ``p3at compare``.
 
-Every case runs the in-process :class:`~p3at_nmpc.loop.simulation.Simulation` of a named
-:class:`Scenario` for each seed, with common random numbers: a seed is the plant's seed, so
+Every case runs the in-process system (:mod:`p3at_nmpc.app.system`: the nodes' very loops
+with the transport model between them) of a named :class:`Scenario` for each seed, with common random numbers: a seed is the plant's seed, so
 the same seed gives every case the same actuator and sensor noise draws (the true paths then
 differ only through the controls).  Runs are spread over worker processes; the figures of each
 case are reduced to :class:`~p3at_nmpc.evaluation.metrics.Metrics` in the worker, and the
 mean with its 95 % confidence interval over seeds is reported per case.
 
 A scenario is data: a name, a description and parameter overrides keyed by node name
-(``'/**'`` for the shared parameters every node reads) over the parameter file, normally
-``config/p3at.yaml``.  An override must name a parameter its node declares
-(:func:`p3at_nmpc.app.nodes.node_specs`), so that a renamed parameter fails loudly instead of
-leaving a scenario silently at its defaults.
+(``'/**'`` for the shared parameters every node reads, ``'p3at_sim'`` for the transport model)
+over the parameter file, normally ``config/p3at.yaml``.  An override must name a parameter
+its node declares (:func:`p3at_nmpc.app.params.node_specs`), so that a renamed parameter
+fails loudly instead of leaving a scenario silently at its defaults.
 
-The estimators and controllers are built by a *builder*, by default through
-:mod:`p3at_nmpc.app.factory` from the nodes' parameter values (node names ``ekf_estimator``,
-``mhe_estimator``, ``nmpc_controller``, ``dfl_controller``); the cases and the builder are
-arguments, so that other combinations or stand-ins run the same way.
+The system is built by a *builder*, by default :func:`system_builder` (what ``p3at launch``
+would start, from the nodes' parameter values); the cases and the builder are arguments, so
+that other combinations or stand-ins run the same way.
 """
 
 from __future__ import annotations
@@ -33,21 +32,17 @@ from typing import Any, Callable, Mapping, Sequence, TextIO
 
 from .metrics import (compute_metrics, DEFAULT_COLUMNS, markdown_table, Metrics, summarise,
                       Summary, World)
-from ..app.nodes import default_params_file, node_specs
+from ..app.params import default_params_file, node_specs
 from ..app.params_file import load_parameters
+from ..app.system import PLANT, system_nodes
 from ..config import ConfigError, from_values, param_specs, SharedConfig
-from ..interfaces import Controller, Estimator
 from ..loop.simulation import SimResult, Simulation
-from ..plant import Plant, PlantConfig
 from ..report.figures import comparison_figure, write_json, write_report
 
-__all__ = ['Case', 'PAPER_CASES', 'Scenario', 'SCENARIOS', 'ESTIMATOR_NODES',
-           'CONTROLLER_NODES', 'PLANT_NODE', 'node_values', 'factory_builder', 'Comparison',
+__all__ = ['Case', 'PAPER_CASES', 'Scenario', 'SCENARIOS', 'node_values', 'system_builder',
+           'Comparison',
            'run_comparison', 'write_comparison', 'Progress', 'add_arguments', 'run']
 
-PLANT_NODE = 'p3at_plant'
-ESTIMATOR_NODES = {'ekf': 'ekf_estimator', 'mhe': 'mhe_estimator'}
-CONTROLLER_NODES = {'nmpc': 'nmpc_controller', 'dfl': 'dfl_controller'}
 _SHARED_NAMES = frozenset(s.ros_name for s in param_specs(SharedConfig))
 
 
@@ -114,19 +109,14 @@ def node_values(scenario: Scenario, paths: Sequence[str | os.PathLike[str]],
     return out
 
 
-Built = tuple[Controller, Estimator | Callable[[Plant], Estimator] | None]
-Builder = Callable[[Case, SharedConfig, Mapping[str, Mapping[str, Any]]], Built]
+Builder = Callable[[Case, Mapping[str, Mapping[str, Any]], float], Simulation]
 
 
-def factory_builder(case: Case, shared: SharedConfig,
-                    values: Mapping[str, Mapping[str, Any]]) -> Built:
-    """Build the case's controller and estimator through :mod:`p3at_nmpc.app.factory`."""
-    from ..app import factory  # the nodes' factory; imported here so that stand-ins need none
-    estimator = factory.make_estimator(case.estimator, shared,
-                                       values[ESTIMATOR_NODES[case.estimator]])
-    controller = factory.make_controller(case.controller, shared,
-                                         values[CONTROLLER_NODES[case.controller]])
-    return controller, estimator
+def system_builder(case: Case, values: Mapping[str, Mapping[str, Any]],
+                   duration: float) -> Simulation:
+    """Build the case's system as ``p3at launch`` would start it (:mod:`p3at_nmpc.app.system`)."""
+    from ..app.system import simulation  # imported here so that stand-ins need none
+    return simulation(case.estimator, case.controller, values, duration)
 
 
 @dataclass(frozen=True)
@@ -146,14 +136,11 @@ class _Task:
 
 def _run_task(task: _Task) -> tuple[int, int, Metrics, SimResult | None]:
     try:
-        nodes = [PLANT_NODE] + [node for node in (ESTIMATOR_NODES.get(task.case.estimator),
-                                                  CONTROLLER_NODES.get(task.case.controller))
-                                if node]
-        values = node_values(task.scenario, task.paths, nodes, task.seed)
-        shared = from_values(SharedConfig, values[PLANT_NODE])
-        controller, estimator = task.builder(task.case, shared, values)
-        run = Simulation(shared, controller, estimator, task.duration,
-                         from_values(PlantConfig, values[PLANT_NODE])).run()
+        values = node_values(task.scenario, task.paths,
+                             system_nodes(task.case.estimator, task.case.controller), task.seed)
+        sim = task.builder(task.case, values, task.duration)
+        shared = sim.shared
+        run = sim.run()
     except Exception as err:
         err.add_note(f'in case {task.case.label}, seed {task.seed}')
         raise
@@ -222,7 +209,7 @@ class Comparison:
 
 
 def run_comparison(scenario: str | Scenario = 'paper', seeds: int = 20, *,
-                   cases: Sequence[Case] = PAPER_CASES, builder: Builder = factory_builder,
+                   cases: Sequence[Case] = PAPER_CASES, builder: Builder = system_builder,
                    paths: Sequence[str | os.PathLike[str]] | None = None,
                    duration: float | None = None, first_seed: int = 1, workers: int = 2,
                    transient: float = 10.0,
@@ -268,8 +255,8 @@ def run_comparison(scenario: str | Scenario = 'paper', seeds: int = 20, *,
         metrics[cases[index].label].append(m)
         if run is not None:
             runs[cases[index].label] = run
-    shared = from_values(SharedConfig, node_values(scenario, files, (PLANT_NODE,),
-                                                   first_seed)[PLANT_NODE])
+    shared = from_values(SharedConfig, node_values(scenario, files, (PLANT,),
+                                                   first_seed)[PLANT])
     return Comparison(scenario, tuple(cases), seed_list, duration, metrics, runs,
                       World.from_config(shared))
 

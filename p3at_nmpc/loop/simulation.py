@@ -1,55 +1,58 @@
 """
-The in-process closed loop of plant, estimator and controller (no ROS).
+The in-process closed loop: the nodes' very loops, with a model of DDS between them.
 
-Each sample ``k`` at ``t_k = k dt``: the plant measures, the estimator corrects with that
-measurement, the controller computes a command from the estimate, the estimator predicts
-with the command, and the plant integrates one sample under it.  The same estimator and
-controller objects run inside the nodes; here they run seeded and far faster than real time,
-for experiments, Monte Carlo studies and benchmarks.
+A :class:`Simulation` runs the objects the nodes run -- :class:`~.plant_loop.PlantLoop`
+round the :class:`~p3at_nmpc.plant.Plant`, :class:`~.estimator_loop.EstimatorLoop` round
+the estimator, :class:`~.control_loop.ControlLoop` round the controller -- as events on one
+simulated clock, with the transport between them (:mod:`.transport`):
+
+- the plant ticks at its integration rate ``rate`` and takes a sample every ``dt``; the
+  heading, the landmarks and the ground truth leave with that stamp;
+- the sensor messages reach the estimator over the ``sensors`` link; an estimate it
+  publishes reaches the controller over the ``odometry`` link;
+- the controller ticks every ``dt`` at its own phase after the plant's samples; its command
+  reaches the plant (applied from its next tick) and the estimator over the ``cmd_vel``
+  link.
+
+Seeded (the plant's noise, the links' draws and the controller's phase all come from
+``seed``), it reproduces what ``p3at launch`` does, far faster than real time, for
+experiments, Monte Carlo studies (``p3at compare``) and benchmarks.  The run is recorded as
+the bag would hold it (:class:`~p3at_nmpc.evaluation.run_log.RunLog`) and returned as
+samples by the same function that reads a bag.
+
+Without an estimator (``estimator=None``) the controller receives the true pose of every
+sample (while the sensors are on) over the same links, with a zero covariance: a controller
+studied on its own.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-import time
-from typing import Callable
+import heapq
+import itertools
+import math
+from typing import Any, Callable
 
 import numpy as np
 
+from .control_loop import ControlLoop, ControlLoopConfig
+from .estimator_loop import Estimate, EstimatorLoop, EstimatorLoopConfig, NS
+from .plant_loop import PlantLoop, Sample
+from .transport import Link, TransportConfig
 from ..config import SharedConfig
-from ..interfaces import ControlInfo, Controller, Estimator, Measurement
-from ..model import wrap_angle
+from ..evaluation.run_log import RunLog, SimResult
+from ..interfaces import ControlInfo, Controller, Estimator
 from ..plant import Plant, PlantConfig
 from ..trajectory import make_trajectory, Trajectory
 
-__all__ = ['TrueState', 'Feedforward', 'SimResult', 'Simulation']
+__all__ = ['Simulation', 'Feedforward', 'SimResult']
 
-
-class TrueState:
-    """
-    An :class:`Estimator` that reads the plant's true state (zero covariance).
-
-    Stands in for a real estimator when a controller is studied on its own.
-    """
-
-    def __init__(self, plant: Plant) -> None:
-        """Read the state of ``plant``."""
-        self.plant = plant
-
-    def predict(self, u_cmd: np.ndarray, dt: float) -> None:
-        """Nothing to propagate: the plant does it."""
-
-    def correct(self, z: Measurement) -> None:
-        """Nothing to fuse."""
-
-    def estimate(self) -> tuple[np.ndarray, np.ndarray]:
-        """Return the true pose and a zero covariance."""
-        return self.plant.state.copy(), np.zeros((3, 3))
+#: Event priorities at equal times: plant first, then deliveries, then the controller.
+_PLANT, _DELIVERY, _CONTROL, _POLL = 0, 1, 2, 3
 
 
 class Feedforward:
     """
-    A :class:`Controller` that commands the reference controls ``(vr, wr)`` of (17).
+    A :class:`~p3at_nmpc.interfaces.Controller` that commands the reference's ``(vr, wr)``.
 
     Open loop: it ignores the estimate.  It stands in for a tracking controller in tests of
     the plant and the estimators.
@@ -58,6 +61,12 @@ class Feedforward:
     def __init__(self, trajectory: Trajectory) -> None:
         """Follow ``trajectory`` open loop."""
         self.trajectory = trajectory
+        self.obstacles: tuple = ()
+        self.config = None
+
+    def set_obstacles(self, obstacles: Any) -> None:
+        """Keep the obstacles (the loop's safety check avoids them; the command does not)."""
+        self.obstacles = tuple(obstacles)
 
     def compute(self, x_hat: np.ndarray, t: float) -> tuple[np.ndarray, ControlInfo]:
         """Return the reference controls at ``t``."""
@@ -66,98 +75,167 @@ class Feedforward:
         return reference[3:].copy(), ControlInfo(reference=reference)
 
 
-@dataclass
-class SimResult:
-    """Everything one closed-loop run produced, one row per sample."""
-
-    t: np.ndarray  # (K,) sample times [s]
-    x_true: np.ndarray  # (K, 3) true pose at t_k
-    x_hat: np.ndarray  # (K, 3) estimate used by the controller at t_k
-    P: np.ndarray  # (K, 3, 3) its covariance
-    u: np.ndarray  # (K, 2) command issued at t_k
-    reference: np.ndarray  # (K, 5) xr, yr, thr, vr, wr at t_k
-    solve_time: np.ndarray  # (K,) controller wall time [s]
-    update_time: np.ndarray  # (K,) estimator correct + predict wall time [s]
-    clearance: np.ndarray  # (K,) minimum obstacle clearance over the sample's sub-steps [m]
-    status: list[str] = field(default_factory=list)
-    max_slack: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    fallback_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
-    collisions: int = 0
-
-    def tracking_error(self) -> np.ndarray:
-        """Distance [m] between the true position and the reference position, per sample."""
-        return np.hypot(*(self.x_true[:, :2] - self.reference[:, :2]).T)
-
-    def localisation_error(self) -> np.ndarray:
-        """Return the estimate's error ``x_hat - x_true`` (K, 3), heading wrapped."""
-        err = self.x_hat - self.x_true
-        err[:, 2] = wrap_angle(err[:, 2])
-        return err
-
-    def after(self, t0: float) -> np.ndarray:
-        """Return a boolean mask of the samples at or after ``t0`` [s] (past the transient)."""
-        return self.t >= t0
-
-
 class Simulation:
-    """
-    A seeded closed loop of :class:`Plant`, an :class:`Estimator` and a :class:`Controller`.
-
-    ``estimator`` may be a factory taking the plant (``TrueState`` is one) or an estimator;
-    None means the true state.
-    """
+    """The closed loop of the module text for ``duration`` seconds of ``shared``'s scenario."""
 
     def __init__(self, shared: SharedConfig, controller: Controller,
-                 estimator: Estimator | Callable[[Plant], Estimator] | None = None,
-                 duration: float = 60.0, plant_config: PlantConfig = PlantConfig()) -> None:
-        """Set up a run of ``duration`` seconds of ``shared``'s scenario."""
+                 estimator: Estimator | None = None, duration: float = 60.0,
+                 plant_config: PlantConfig = PlantConfig(),
+                 loop_config: ControlLoopConfig = ControlLoopConfig(),
+                 estimator_config: EstimatorLoopConfig = EstimatorLoopConfig(),
+                 transport: TransportConfig = TransportConfig(),
+                 estimator_shared: SharedConfig | None = None) -> None:
+        """
+        Set up the run; ``transport`` says how the nodes' messages travel.
+
+        ``shared`` is the plant's world; the estimator's loop reads ``estimator_shared``
+        (default: the same), as each node reads its own parameters.
+        """
         self.shared = shared
+        self.duration = float(duration)
         self.plant = Plant(shared, plant_config)
+        self.plant_loop = PlantLoop(self.plant, 0.0)
         self.controller = controller
-        if estimator is None:
-            estimator = TrueState
-        if isinstance(estimator, type) or not hasattr(estimator, 'estimate'):
-            estimator = estimator(self.plant)
+        self.loop = ControlLoop(controller, loop_config, shared.dt)
         self.estimator = estimator
-        self.steps = int(round(duration / shared.dt))
+        self.estimator_loop = (EstimatorLoop(estimator, estimator_shared or shared,
+                                             estimator_config)
+                               if estimator is not None else None)
+        self.transport = transport
+        rng = np.random.default_rng(np.random.SeedSequence(shared.seed).spawn(3)[2])
+        t = transport if transport.enabled else TransportConfig(
+            sensors_delay=0.0, sensors_jitter=0.0, odometry_delay=0.0, odometry_jitter=0.0,
+            cmd_vel_delay=0.0, cmd_vel_jitter=0.0, drop=transport.drop, controller_phase=0.0)
+        self._links = {
+            'heading': Link(t.sensors_delay, t.sensors_jitter, t.drop, rng),
+            'landmarks': Link(t.sensors_delay, t.sensors_jitter, t.drop, rng),
+            'odometry': Link(t.odometry_delay, t.odometry_jitter, t.drop, rng),
+            'cmd_plant': Link(t.cmd_vel_delay, t.cmd_vel_jitter, t.drop, rng),
+            'cmd_estimator': Link(t.cmd_vel_delay, t.cmd_vel_jitter, t.drop, rng),
+        }
+        phase = t.controller_phase if t.controller_phase >= 0.0 else rng.random()
+        self.controller_phase = float(phase) * shared.dt
+        self.log = RunLog()
+        self._queue: list = []
+        self._order = itertools.count()
+        self._sample_index = 0
+        self._on_step: Callable[[int, 'Simulation'], None] | None = None
+        self._open: float | None = None  # the time of the sample whose clearance is open
+
+    def set_obstacles(self, obstacles: Any) -> None:
+        """Change the world's and the controller's obstacles alike (a runtime change)."""
+        self.plant.set_obstacles(obstacles)
+        self.loop.set_obstacles(obstacles)
+
+    # --- the event queue -----------------------------------------------------------------
+
+    def _at(self, t: float | None, priority: int, action: Callable[[float], None]) -> None:
+        # Messages on their way at the end are still delivered (within one period).
+        if t is not None and t <= self.duration + (self.shared.dt if priority == _DELIVERY
+                                                   else 1e-9):
+            heapq.heappush(self._queue, (t, priority, next(self._order), action))
+
+    def _send(self, link: str, sent: float, action: Callable[[float], None]) -> None:
+        self._at(self._links[link].arrival(sent), _DELIVERY, action)
 
     def run(self, on_step: Callable[[int, 'Simulation'], None] | None = None) -> SimResult:
-        """Run every sample; ``on_step(k, sim)`` is called before each (fault injection)."""
+        """Run to the end; ``on_step(k, sim)`` is called before each sample k (faults)."""
+        self._on_step = on_step
+        h = 1.0 / self.plant.config.rate
+        steps = int(math.floor(self.duration / h + 1e-9))
+        for j in range(1, steps + 1):
+            self._at(j * h, _PLANT, self._plant_tick)
+        self._before_sample()
+        self._sample(self.plant_loop.sample(0.0))
         dt = self.shared.dt
-        n = self.steps
-        t = np.arange(n) * dt
-        rows = {name: np.zeros(shape) for name, shape in (
-            ('x_true', (n, 3)), ('x_hat', (n, 3)), ('P', (n, 3, 3)), ('u', (n, 2)),
-            ('reference', (n, 5)), ('solve_time', n), ('update_time', n), ('clearance', n),
-            ('max_slack', n))}
-        fallback = np.zeros(n, dtype=int)
-        status = []
-        for k in range(n):
-            if on_step is not None:
-                on_step(k, self)
-            rows['x_true'][k] = self.plant.state
-            z = self.plant.measure(t[k]) if self.plant.config.sensors_enabled else \
-                Measurement(t=t[k])
-            t0 = time.perf_counter()
-            self.estimator.correct(z)
-            x_hat, P = self.estimator.estimate()
-            t1 = time.perf_counter()
-            u, info = self.controller.compute(x_hat, t[k])
-            t2 = time.perf_counter()
-            self.estimator.predict(u, dt)
-            t3 = time.perf_counter()
-            rows['clearance'][k] = self.plant.step(u, dt)
-            rows['x_hat'][k], rows['P'][k], rows['u'][k] = x_hat, P, u
-            rows['reference'][k] = info.reference
-            rows['solve_time'][k] = info.solve_time or (t2 - t1)
-            rows['update_time'][k] = (t1 - t0) + (t3 - t2)
-            rows['max_slack'][k] = info.max_slack
-            fallback[k] = info.fallback_steps
-            status.append(info.status)
-        return SimResult(t=t, status=status, fallback_steps=fallback,
-                         collisions=self.plant.collisions, **rows)
+        ticks = int(math.floor((self.duration - self.controller_phase) / dt + 1e-9))
+        for k in range(ticks + 1):
+            self._at(self.controller_phase + k * dt, _CONTROL, self._control_tick)
+        timeout = (self.estimator_loop.config.pair_timeout if self.estimator_loop else 0.0)
+        if timeout > 0.0:
+            period = 0.5 * timeout
+            for k in range(1, int(self.duration / period) + 1):
+                self._at(k * period, _POLL, self._poll)
+        while self._queue:
+            t, _, _, action = heapq.heappop(self._queue)
+            action(t)
+        self._close_sample(self.plant_loop.least_since_sample)
+        self.log.collisions = self.plant.collisions
+        return self.log.samples(self.plant.obstacles)
 
-    @classmethod
-    def feedforward(cls, shared: SharedConfig, **kwargs) -> 'Simulation':
-        """Build a run of the reference controls open loop on the true state (no estimator)."""
-        return cls(shared, Feedforward(make_trajectory(shared)), **kwargs)
+    def _before_sample(self) -> None:
+        if self._on_step is not None:
+            self._on_step(self._sample_index, self)
+
+    # --- the plant -----------------------------------------------------------------------
+
+    def _plant_tick(self, t: float) -> None:
+        if self.plant_loop.sample_due(t):
+            self._before_sample()
+        sample = self.plant_loop.tick(t)
+        if sample is not None:
+            self._sample(sample)
+
+    def _sample(self, sample: Sample) -> None:
+        t = _ns(sample.t) / NS  # the stamp, as the estimates carry it
+        self._close_sample(sample.clearance)
+        self._open = t
+        self.log.truth.add(t, sample.pose)
+        self._sample_index += 1
+        z = sample.measurement
+        if z is None:  # the sensors are off: no estimate either
+            return
+        if self.estimator_loop is None:
+            estimate = Estimate(_ns(t), sample.pose.copy(), np.zeros((3, 3)), 0.0, 0.0)
+            self._send('heading', t, lambda now: self._publish([estimate], now))
+            return
+        stamp = _ns(t)
+        self._send('heading', t, lambda now: self._publish(
+            self.estimator_loop.on_heading(stamp, z.heading, _ns(now)), now))
+        landmarks = (z.landmark_ids, z.ranges, z.bearings)
+        self._send('landmarks', t, lambda now: self._publish(
+            self.estimator_loop.on_landmarks(stamp, landmarks, 0, _ns(now)), now))
+
+    def _close_sample(self, least: float) -> None:
+        """Record the open sample's least clearance (known once the next one is taken)."""
+        if self._open is not None:
+            self.log.clearances.add(self._open, least)
+            self._open = None
+
+    # --- the estimator -------------------------------------------------------------------
+
+    def _publish(self, estimates: list[Estimate], now: float) -> None:
+        if self.estimator_loop is not None and estimates:
+            self.log.updates.add(now, self.estimator_loop.update_time)
+        for e in estimates:
+            t = e.stamp / NS
+            self.log.estimates.add(t, (e.pose, e.covariance))
+            self._send('odometry', now,
+                       lambda arrived, pose=e.pose, stamp=t: self.loop.on_estimate(
+                           pose, stamp, arrived))
+
+    def _poll(self, t: float) -> None:
+        self._publish(self.estimator_loop.poll(_ns(t)), t)
+
+    # --- the controller ------------------------------------------------------------------
+
+    def _control_tick(self, t: float) -> None:
+        tick = self.loop.tick(t)
+        u = tick.u.copy()
+        self.log.commands.add(t, u)
+        if tick.info is not None:
+            info = tick.info
+            self.log.steps.add(t, (info.solve_time, info.max_slack, info.fallback_steps,
+                                   info.status))
+        if tick.reference is not None:
+            self.log.references.add(t, tick.reference)
+        self._send('cmd_plant', t, lambda now: self.plant_loop.on_command(u, now))
+        if self.estimator_loop is not None:
+            self._send('cmd_estimator', t,
+                       lambda now: self.estimator_loop.on_command(u, None, _ns(now)))
+
+
+def _ns(t: float) -> int:
+    """Return simulated seconds as integer nanoseconds."""
+    return int(round(t * NS))
+

@@ -1,15 +1,15 @@
 """
 The control loop's supervision: the trajectory clock and the tracking-error monitor.
 
-Both controller nodes (:mod:`p3at_nmpc.ros.controller_node`) run their controller through a
-:class:`SupervisedController`; so can :class:`~p3at_nmpc.loop.simulation.Simulation`, since it is a
-:class:`~p3at_nmpc.interfaces.Controller` whose time argument is the loop's time.
+The controller loop (:class:`~p3at_nmpc.loop.control_loop.ControlLoop`) keeps both, in the
+nodes and in the simulation alike.
 
 Trajectory clock (:class:`TrajectoryClock`).  The reference is a schedule: ``t`` counts from
 the first valid odometry, but only while the loop drives.  While it holds the robot still
 for a fault, the clock stands still too, and the reference waits where the robot stopped:
 
-- the node has no fresh odometry (:meth:`SupervisedController.hold`; ``odom_timeout``);
+- the loop has no fresh odometry (``odom_timeout``), or its ticks stopped (a frozen
+  process: the robot's watchdog has stopped it meanwhile);
 - the controller answers with zero velocity and a status other than ``ok``: avoidance
   infeasible, the solver given up after ``max_fallback_steps``, an invalid pose;
 - the tracking-error stop below.
@@ -25,17 +25,19 @@ Tracking error (:class:`TrackingMonitor`).  The distance between the estimate an
 reference (``ControlInfo.reference``, not a detour) at every step.  Above
 ``tracking_error_warn`` for ``tracking_error_time`` seconds it is a warning.  Above
 ``tracking_error_stop`` for ``tracking_error_time`` seconds the loop stops: it commands zero
-velocity (the controller still runs, so its plan stays current) and the clock stands still,
-until the error is back below ``tracking_error_warn``, or the bound is raised or set to 0.
+velocity (the controller still runs, so its plan stays current) and the clock stands still.
 Why stop: an error that large and lasting means the robot no longer does what the
-controller's model predicts (a failing drive, a wheel blocked, a robot held), so the
-predictions behind the obstacle avoidance are wrong too, and the robot is where the mission
-did not plan it to be; the operator must look (Nav2's controller server likewise aborts a
-goal after ``failure_tolerance`` or a progress checker's ``movement_time_allowance``, and
-the robot stops).  Since the clock stands still while stopped, the stop holds until someone
-acts: ``ros2 param set NODE tracking_error_stop 0`` (or higher) lets the robot drive on, a
-restart starts the mission again.  The error counts against the nominal reference, so a
-detour counts too.  With the defaults, 0.5 m and 1 m for 3 s, passing the shipped obstacle
+controller's model predicts (a failing drive, a wheel blocked, a robot held or pushed by
+someone else's commands), so the predictions behind the obstacle avoidance are wrong too,
+and the robot is where the mission did not plan it to be (Nav2's controller server likewise
+aborts a goal after ``failure_tolerance`` or a progress checker's
+``movement_time_allowance``, and the robot stops).  The stop holds for
+``tracking_error_time`` seconds (ERROR, so a monitor and an operator see it); then the
+mission resumes by itself where it safely can: the trajectory clock is set to the time whose
+reference lies nearest the robot (within half a period, or a minute of an open curve), the
+controller starts afresh from there, and the monitor watches anew.  A fault that persists
+stops the robot again (``tracking_stops`` counts them); ``tracking_error_stop`` 0 turns the
+stop off.  The error counts against the nominal reference, so a detour counts too.  With the defaults, 0.5 m and 1 m for 3 s, passing the shipped obstacle
 raises nothing (at most 0.33 m with the NMPC, 0.56 m for under 1 s with the DFL), and an
 obstacle of radius 1 m on the path the warning but not the stop (above 1 m for 1.4 s with the
 NMPC, 2 s with the DFL); raise the bounds for larger obstacles on the path.
@@ -43,15 +45,10 @@ NMPC, 2 s with the DFL); raise the bounds for larger obstacles on the path.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
-import numpy as np
 
-from .loop_config import LoopConfig
-from ..interfaces import ControlInfo
-
-__all__ = ['TrajectoryClock', 'TrackingMonitor', 'SupervisedController']
+__all__ = ['TrajectoryClock', 'TrackingMonitor']
 
 
 class TrajectoryClock:
@@ -95,6 +92,12 @@ class TrajectoryClock:
             self._held_since = None
         return self.time(now)
 
+    def set(self, now: float, t: float) -> None:
+        """Run on from trajectory time ``t`` at ``now`` (a jump, forwards or back)."""
+        self.start(now)
+        self._held_since = None
+        self.held = float(now) - self.origin - float(t)
+
     def time(self, now: float) -> float:
         """Return the trajectory time at ``now`` [s] (standing still while held)."""
         if self.origin is None:
@@ -106,12 +109,19 @@ class TrajectoryClock:
 class TrackingMonitor:
     """The tracking-error warning and stop of the module text."""
 
-    def __init__(self, config: LoopConfig) -> None:
-        """Watch with the bounds of ``config`` (replace :attr:`config` to change them)."""
+    def __init__(self, config: Any) -> None:
+        """
+        Watch with the bounds of ``config`` (replace :attr:`config` to change them).
+
+        ``config`` has ``tracking_error_warn``, ``tracking_error_stop`` and
+        ``tracking_error_time`` (a :class:`~.control_loop.ControlLoopConfig`).
+        """
         self.config = config
         self.error = 0.0  # the latest tracking error [m]
         self.stopped = False
+        self.stops = 0  # stops since the start
         self._now = 0.0
+        self._stopped_at = 0.0
         self._above_warn: float | None = None  # since when above each bound [s]
         self._above_stop: float | None = None
 
@@ -129,6 +139,17 @@ class TrackingMonitor:
         elif (self._above_stop is not None and
               now - self._above_stop >= c.tracking_error_time):
             self.stopped = True
+            self.stops += 1
+            self._stopped_at = self._now
+
+    def resume_due(self) -> bool:
+        """Whether the robot has stood stopped for ``tracking_error_time``: time to resume."""
+        return self.stopped and self._now - self._stopped_at >= self.config.tracking_error_time
+
+    def resume(self) -> None:
+        """Start watching afresh (the reference was moved to the robot)."""
+        self.stopped = False
+        self._above_warn = self._above_stop = None
 
     @property
     def warning(self) -> bool:
@@ -142,9 +163,9 @@ class TrackingMonitor:
         if self.stopped:
             held = self._now - self._above_stop if self._above_stop is not None else 0.0
             return (f'tracking error {self.error:.2f} m above tracking_error_stop '
-                    f'{c.tracking_error_stop:g} m for {held:.1f} s: stopped (until it is '
-                    f'below {c.tracking_error_warn or c.tracking_error_stop:g} m; set '
-                    'tracking_error_stop to 0 or higher to drive on)')
+                    f'{c.tracking_error_stop:g} m for {held:.1f} s: stopped (stop '
+                    f'{self.stops}; it resumes from the nearest point of the reference after '
+                    f'{c.tracking_error_time:g} s)')
         if self.warning:
             return (f'tracking error {self.error:.2f} m above tracking_error_warn '
                     f'{c.tracking_error_warn:g} m for {self._now - self._above_warn:.1f} s')
@@ -156,56 +177,3 @@ def _since(since: float | None, bound: float, error: float, now: float) -> float
     if not bound or not error > bound:
         return None
     return now if since is None else since
-
-
-class SupervisedController:
-    """
-    A controller behind the loop's supervision: ``compute(x_hat, now) -> (u, info)``.
-
-    ``now`` is the loop's time [s]; the controller sees the trajectory time of
-    :attr:`clock`.  The wrapped controller stays reachable as :attr:`controller`.
-    """
-
-    def __init__(self, controller: Any, config: LoopConfig) -> None:
-        """Supervise ``controller`` with the bounds of ``config``."""
-        self.controller = controller
-        self.clock = TrajectoryClock()
-        self.tracking = TrackingMonitor(config)
-
-    @property
-    def trajectory(self) -> Any:
-        """Return the nominal reference that the wrapped controller tracks."""
-        return self.controller.trajectory
-
-    @property
-    def obstacles(self) -> tuple:
-        """Return the wrapped controller's obstacles."""
-        return self.controller.obstacles
-
-    def set_obstacles(self, obstacles: Any) -> None:
-        """Give the wrapped controller new obstacles."""
-        self.controller.set_obstacles(obstacles)
-
-    def update_config(self, config: LoopConfig) -> None:
-        """Take new bounds (a runtime parameter change; the controller's own is separate)."""
-        self.tracking.config = config
-
-    def hold(self, now: float) -> None:
-        """Stop the clock: the loop holds the robot still from ``now`` (no fresh odometry)."""
-        self.clock.hold(now)
-
-    def compute(self, x_hat: np.ndarray, now: float) -> tuple[np.ndarray, ControlInfo]:
-        """Return the command for pose ``x_hat`` at loop time ``now`` [s] (see module text)."""
-        t = self.clock.run(now)
-        u, info = self.controller.compute(x_hat, t)
-        pose = np.asarray(x_hat, dtype=float).reshape(-1)
-        ref = info.reference
-        if pose.shape == (3,) and info.status != 'invalid_input':
-            error = math.hypot(pose[0] - ref[0], pose[1] - ref[1])
-            if math.isfinite(error):
-                self.tracking.update(error, now)
-        if self.tracking.stopped:
-            u = np.zeros(2)
-        if self.tracking.stopped or (info.status != 'ok' and not np.any(u)):
-            self.clock.hold(now)
-        return u, info

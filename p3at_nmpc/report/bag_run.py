@@ -1,9 +1,11 @@
 """
-Rebuild a :class:`~p3at_nmpc.loop.simulation.SimResult` from a recorded rosbag2 (MCAP) run.
+Rebuild a run (:class:`~p3at_nmpc.evaluation.run_log.SimResult`) from a recorded rosbag2 bag.
 
 The bag is read through the project's independent reader (``rosbags``,
-:func:`p3at_nmpc.bag.reader.read_bag`), which shares no code with the bag writer.  Topics
-(DESIGN section 4, relative to ``namespace`` except ``/diagnostics``):
+:func:`p3at_nmpc.bag.reader.read_bag`), which shares no code with the bag writer, into the
+streams of a :class:`~p3at_nmpc.evaluation.run_log.RunLog`; the samples are made from them
+exactly as from an in-process run (alignment, holds, interpolation: see that module).
+Topics (docs/design.md section 4, relative to ``namespace`` except ``/diagnostics``):
 
 - ``ground_truth/odom``: the true pose; its header stamps are the sample times ``t_k``;
 - ``odometry/filtered``: the estimate and its (x, y, yaw) covariance (entries 0, 1, 5 of the
@@ -13,26 +15,14 @@ The bag is read through the project's independent reader (``rosbags``,
   (twist.angular.z);
 - ``/diagnostics``: per-step figures of the node statuses, recognised by their keys
   (``solve_time_ms``: a controller; ``update_time_ms``: an estimator; ``min_clearance_m``:
-  the plant), so that any controller or estimator node is understood;
+  the plant's running minimum over every integration step), so that any controller or
+  estimator node is understood;
 - ``world/markers``: obstacles (namespace ``obstacles``, CYLINDER, scale.x = diameter) and
   landmarks (namespace ``landmarks``) as they stand at the end of the bag.
 
-Time and alignment.  A message's time is its header stamp, or, for a message without one
-(Twist) or with a zero stamp, its log time mapped onto the stamp clock by interpolating the
-ground truth's (log time, stamp) pairs, so that a simulated clock faster than the recorder's is
-followed too.  Sample ``k`` covers ``[t_k, t_k+1)`` (the last one ``dt`` long, dt the median
-spacing).  The estimate, the command and the reference of sample ``k`` are held from the latest
-message before ``t_k+1`` (a zero-order hold evaluated at the end of the sample): the estimate
-stamped with the measurement of ``t_k`` and the command and reference computed from it, which
-arrive within the sample when the loop latency is below dt.  A diagnostic message is an event:
-it fills the sample whose interval holds its time, and samples without one keep NaN (solve and
-update times, slack), 0 (fallback steps) and '' (status), so the compute-time figures count only
-the steps actually reported.  The run starts at the first sample that holds a reference (the
-controller's trajectory clock has started); ``t`` counts from there.
-
-Clearance is the ground-truth position's distance to the obstacles, sharpened by the plant's
-``min_clearance_m`` (its minimum over every integration step): where the reported minimum
-drops between two reports, the sample of that interval closest to an obstacle takes it.
+A message's time is its header stamp, or, for a message without one (Twist) or with a zero
+stamp, its log time mapped onto the stamp clock by interpolating the ground truth's (log
+time, stamp) pairs, so that a simulated clock faster than the recorder's is followed too.
 ``collisions`` is the plant's last report, or the entries into an obstacle the samples show.
 """
 
@@ -48,9 +38,8 @@ import numpy as np
 from ..bag.reader import BagReadError, read_bag
 from ..config import SharedConfig
 from ..evaluation.metrics import World
-from ..loop.simulation import SimResult
-from ..model import wrap_angle
-from ..obstacles import clearance, Obstacle
+from ..evaluation.run_log import RunLog, SimResult
+from ..obstacles import Obstacle
 
 __all__ = ['BagRun', 'read_run', 'TOPICS']
 
@@ -123,46 +112,6 @@ def _timed(entries: list[tuple[int, Any]], clock: _Clock) -> tuple[np.ndarray, l
     return times[order], [entries[i][1] for i in order]
 
 
-def _hold(times: np.ndarray, ends: np.ndarray) -> np.ndarray:
-    """Index of the latest message before each sample's end (-1: none yet)."""
-    return np.searchsorted(times, ends, side='left') - 1
-
-
-def _sample_of(times: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
-    """Index of the sample whose interval holds each time (-1: outside the run)."""
-    k = np.searchsorted(starts, times, side='right') - 1
-    return np.where((k >= 0) & (times < ends[np.maximum(k, 0)]), k, -1)
-
-
-def _interpolate(rows: np.ndarray, stamps: np.ndarray, times: np.ndarray,
-                 values: list[Any]) -> np.ndarray:
-    """
-    Set ``rows`` to the reference interpolated at the ground-truth ``stamps``.
-
-    The controller's timer is not in phase with the plant's samples, so holding the latest
-    reference would pair a true pose with a reference up to one period older (an error of up
-    to vr dt along the path); the reference is smooth, so it is interpolated instead (the
-    heading unwrapped).  Return the mask of the samples inside the reference's time span.
-    """
-    inside = np.zeros(len(stamps), dtype=bool)
-    if len(times) == 0:
-        return inside
-    table = np.asarray(values, dtype=float)
-    table[:, 2] = np.unwrap(table[:, 2])
-    inside = (stamps >= times[0]) & (stamps <= times[-1])
-    for j in range(table.shape[1]):
-        rows[inside, j] = np.interp(stamps[inside], times, table[:, j])
-    rows[inside, 2] = wrap_angle(rows[inside, 2])
-    return inside
-
-
-def _fill(rows: np.ndarray, held: np.ndarray, values: list[Any]) -> None:
-    """Set ``rows[k] = values[held[k]]`` wherever a message is held."""
-    have = held >= 0
-    if have.any():
-        rows[have] = np.asarray(values, dtype=float)[held[have]]
-
-
 def _in_namespace(status: Any, namespace: str) -> bool:
     """Whether a diagnostic status comes from a node in ``namespace`` (unknown: yes)."""
     for fqn in (status.hardware_id, status.name):
@@ -197,17 +146,6 @@ def _world(times: np.ndarray, arrays: list[Any], epsilon: float) -> World:
     return World(obstacles, landmarks)
 
 
-def _sharpen_clearance(gaps: np.ndarray, reports: list[tuple[int, float]]) -> None:
-    """Fold the plant's running minimum clearance into the samples where it dropped."""
-    lowest, first = math.inf, 0
-    for k, reported in reports:
-        span = gaps[first:k + 1]
-        if reported < lowest and span.size and reported < span.min():
-            j = first + int(np.argmin(span))
-            gaps[j] = reported
-        lowest, first = min(lowest, reported), k + 1
-
-
 def read_run(bag_dir: str | os.PathLike[str], namespace: str = '',
              epsilon: float = SharedConfig().obstacle_epsilon) -> BagRun:
     """
@@ -227,67 +165,48 @@ def read_run(bag_dir: str | os.PathLike[str], namespace: str = '',
     stamps = np.array([_stamp_ns(m.header.stamp) for _, m in truth], dtype=np.int64)
     clock = _Clock(log, stamps)
     stamps, truth_msgs = _timed(truth, clock)
-    n = len(stamps)
-    step = int(np.median(np.diff(stamps))) if n > 1 else 0
-    ends = np.append(stamps[1:], stamps[-1] + step)
     timed = {key: _timed(messages.get(names[key], []), clock)
              for key in ('estimate', 'command', 'reference', 'diagnostics', 'markers')}
 
-    x_true = np.array([_pose(m) for m in truth_msgs])
-    x_hat = np.full((n, 3), np.nan)
-    P = np.full((n, 3, 3), np.nan)
-    u = np.full((n, 2), np.nan)
-    reference = np.full((n, 5), np.nan)
-    times, msgs = timed['estimate']
-    _fill(x_hat, _hold(times, ends), [_pose(m) for m in msgs])
-    _fill(P, _hold(times, ends), [np.asarray(m.pose.covariance, dtype=float).reshape(6, 6)[
-        np.ix_(_COVARIANCE_INDEX, _COVARIANCE_INDEX)] for m in msgs])
-    times, msgs = timed['command']
-    twists = [getattr(m, 'twist', m) for m in msgs]  # TwistStamped or Twist
-    _fill(u, _hold(times, ends), [[tw.linear.x, tw.angular.z] for tw in twists])
-    times, msgs = timed['reference']
-    covered = _interpolate(reference, stamps, times, [
-        _pose(m) + [m.twist.twist.linear.x, m.twist.twist.angular.z] for m in msgs])
+    epoch = int(stamps[0])
 
+    def seconds(times: np.ndarray) -> np.ndarray:
+        return (times - epoch) * 1e-9
+
+    log = RunLog()
+    for t, m in zip(seconds(stamps), truth_msgs):
+        log.truth.add(t, _pose(m))
+    times, msgs = timed['estimate']
+    for t, m in zip(seconds(times), msgs):
+        cov = np.asarray(m.pose.covariance, dtype=float).reshape(6, 6)
+        log.estimates.add(t, (_pose(m), cov[np.ix_(_COVARIANCE_INDEX, _COVARIANCE_INDEX)]))
+    times, msgs = timed['command']
+    for t, m in zip(seconds(times), msgs):
+        twist = getattr(m, 'twist', m)  # TwistStamped or Twist
+        log.commands.add(t, [twist.linear.x, twist.angular.z])
+    times, msgs = timed['reference']
+    for t, m in zip(seconds(times), msgs):
+        log.references.add(t, _pose(m) + [m.twist.twist.linear.x, m.twist.twist.angular.z])
     world = _world(*timed['markers'], epsilon)
-    gaps = np.asarray(clearance(x_true[:, :2], world.obstacles), dtype=float)
-    solve_time = np.full(n, np.nan)
-    update_time = np.full(n, np.nan)
-    max_slack = np.full(n, np.nan)
-    fallback = np.zeros(n, dtype=int)
-    status = [''] * n
     reported: dict[str, dict[str, str]] = {}
-    plant_reports = []
     times, msgs = timed['diagnostics']
     prefix = _topic(namespace, '').rstrip('/')
-    for k, array in zip(_sample_of(times, stamps, ends), msgs):
+    for t, array in zip(seconds(times), msgs):
         for st in array.status:
             if not _in_namespace(st, prefix):
                 continue
             values = {kv.key: kv.value for kv in st.values}
             reported[st.name] = values
-            if k < 0:
-                continue
             if 'solve_time_ms' in values:
-                solve_time[k] = 1e-3 * _number(values, 'solve_time_ms')
-                max_slack[k] = _number(values, 'max_slack')
-                fallback[k] = int(np.nan_to_num(_number(values, 'fallback_steps')))
-                status[k] = values.get('status', '')
+                log.steps.add(t, (1e-3 * _number(values, 'solve_time_ms'),
+                                  _number(values, 'max_slack'),
+                                  int(np.nan_to_num(_number(values, 'fallback_steps'))),
+                                  values.get('status', '')))
             if 'update_time_ms' in values:
-                update_time[k] = 1e-3 * _number(values, 'update_time_ms')
+                log.updates.add(t, 1e-3 * _number(values, 'update_time_ms'))
             if 'min_clearance_m' in values:
-                plant_reports.append((int(k), _number(values, 'min_clearance_m')))
-    _sharpen_clearance(gaps, plant_reports)
+                log.plant_minima.add(t, _number(values, 'min_clearance_m'))
     plant = [v for v in reported.values() if 'collisions' in v]
-    inside = gaps < 0.0
-    collisions = (int(_number(plant[-1], 'collisions')) if plant else
-                  int(np.count_nonzero(inside[1:] & ~inside[:-1])))
-
-    started = np.flatnonzero(covered)
-    start = int(started[0]) if started.size else 0
-    run = SimResult(
-        t=(stamps[start:] - stamps[start]) * 1e-9, x_true=x_true[start:], x_hat=x_hat[start:],
-        P=P[start:], u=u[start:], reference=reference[start:], solve_time=solve_time[start:],
-        update_time=update_time[start:], clearance=gaps[start:], status=status[start:],
-        max_slack=max_slack[start:], fallback_steps=fallback[start:], collisions=collisions)
-    return BagRun(run, world, reported, counts)
+    if plant:
+        log.collisions = int(_number(plant[-1], 'collisions'))
+    return BagRun(log.samples(world.obstacles), world, reported, counts)

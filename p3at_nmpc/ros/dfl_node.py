@@ -12,17 +12,19 @@ from typing import Any
 
 from .controller_node import ControllerNode
 from .node_base import run_node
-from ..control.dfl import DflConfig, DflController
+from ..app import roster
 
 __all__ = ['DflNode', 'main']
+
+ENTRY = roster.entry('dfl_node')
 
 
 class DflNode(ControllerNode):
     """The DFL controller node."""
 
     def __init__(self, **kwargs: Any) -> None:
-        """Build the DFL law from the parameters."""
-        super().__init__('dfl_controller', DflConfig, DflController.from_shared, **kwargs)
+        """Build the node of the roster's ``dfl_node`` entry from its parameters."""
+        super().__init__(ENTRY, **kwargs)
 
 
 def main(args: list[str] | None = None) -> None:

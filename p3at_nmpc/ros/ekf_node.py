@@ -1,5 +1,5 @@
 """
-``ekf_node`` (node ``ekf_estimator``): EKF localisation over ROS (DESIGN sections 3-4).
+``ekf_node`` (node ``ekf_estimator``): EKF localisation over ROS (docs/design.md, sections 3-4).
 
 The topics, pairing and timing are those of :mod:`p3at_nmpc.ros.estimator_node`; the filter
 is :class:`p3at_nmpc.estimation.ekf.Ekf`.
@@ -9,17 +9,19 @@ from __future__ import annotations
 
 from .estimator_node import EstimatorNode
 from .node_base import run_node
-from ..estimation.ekf import Ekf, EkfConfig
+from ..app import roster
 
 __all__ = ['EkfNode', 'main']
+
+ENTRY = roster.entry('ekf_node')
 
 
 class EkfNode(EstimatorNode):
     """The EKF behind ``cmd_vel``, ``sensors/*`` and ``odometry/filtered``."""
 
     def __init__(self) -> None:
-        """Build the EKF from the parameters."""
-        super().__init__('ekf_estimator', EkfConfig, Ekf)
+        """Build the node of the roster's ``ekf_node`` entry from its parameters."""
+        super().__init__(ENTRY)
 
 
 def main(args: list[str] | None = None) -> None:

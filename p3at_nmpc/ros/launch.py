@@ -26,13 +26,15 @@ from rclpy.signals import SignalHandlerOptions
 import yaml
 
 from ..app.launcher import NodeGroup, NodeSpec, ros_environment
-from ..app.nodes import add_system_arguments, default_params_file, NODE_NAMES, route_overrides
+from ..app import roster
+from ..app.params import add_system_arguments, default_params_file, route_overrides
 from ..config import ConfigError
 
 __all__ = ['add_arguments', 'run']
 
 #: The order in which the nodes are stopped: the controller first, the recorder last.
-STOP_ORDER = ('nmpc_node', 'dfl_node', 'ekf_node', 'mhe_node', 'plant_node', 'recorder_node')
+STOP_ORDER = tuple(e.executable for role in roster.STOP_ORDER for e in roster.ROSTER
+                   if e.role == role)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -83,11 +85,12 @@ def _progress(monitor: _Monitor, elapsed: float, duration: float, controller: st
 
 def _specs(args: argparse.Namespace, params: Path, overrides: dict[str, dict[str, Any]],
            bag_dir: Path) -> list[NodeSpec]:
-    executables = ['recorder_node', 'plant_node', f'{args.estimator}_node',
-                   f'{args.controller}_node']
+    executables = ['recorder_node', 'plant_node',
+                   roster.chosen('estimator', args.estimator).executable,
+                   roster.chosen('controller', args.controller).executable]
     specs = []
     for exe in executables:
-        values = dict(overrides.get(NODE_NAMES[exe], {}))
+        values = dict(overrides.get(roster.entry(exe).node, {}))
         if exe == 'recorder_node':
             values['output'] = str(bag_dir)
         specs.append(NodeSpec(exe, [params], values, namespace=args.namespace))
@@ -103,7 +106,8 @@ def run(args: argparse.Namespace) -> int:
     if bag_dir.exists():
         print(f'error: {bag_dir} exists; choose another --out', file=sys.stderr)
         return 2
-    estimator, controller = f'{args.estimator}_estimator', f'{args.controller}_controller'
+    estimator = roster.chosen('estimator', args.estimator).node
+    controller = roster.chosen('controller', args.controller).node
     try:
         overrides = route_overrides(args.overrides, ['p3at_recorder', 'p3at_plant', estimator,
                                                      controller])

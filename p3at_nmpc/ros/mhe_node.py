@@ -1,5 +1,5 @@
 """
-``mhe_node`` (node ``mhe_estimator``): MHE localisation over ROS (DESIGN sections 3-4).
+``mhe_node`` (node ``mhe_estimator``): MHE localisation over ROS (docs/design.md, sections 3-4).
 
 Topics, pairing and timing are those of :mod:`p3at_nmpc.ros.estimator_node`; the estimator
 is :class:`p3at_nmpc.estimation.mhe.Mhe` (real-time iteration, or `solver: ipopt | fatrop`).
@@ -9,17 +9,19 @@ from __future__ import annotations
 
 from .estimator_node import EstimatorNode
 from .node_base import run_node
-from ..estimation.mhe import Mhe, MheConfig
+from ..app import roster
 
 __all__ = ['MheNode', 'main']
+
+ENTRY = roster.entry('mhe_node')
 
 
 class MheNode(EstimatorNode):
     """The MHE behind ``cmd_vel``, ``sensors/*`` and ``odometry/filtered``."""
 
     def __init__(self) -> None:
-        """Build the MHE from the parameters."""
-        super().__init__('mhe_estimator', MheConfig, Mhe)
+        """Build the node of the roster's ``mhe_node`` entry from its parameters."""
+        super().__init__(ENTRY)
 
 
 def main(args: list[str] | None = None) -> None:

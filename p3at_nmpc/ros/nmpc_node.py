@@ -11,18 +11,19 @@ from typing import Any
 
 from .controller_node import ControllerNode
 from .node_base import run_node
-from ..control.nmpc import NmpcConfig, NmpcController
+from ..app import roster
 
 __all__ = ['NmpcNode', 'main']
+
+ENTRY = roster.entry('nmpc_node')
 
 
 class NmpcNode(ControllerNode):
     """The NMPC controller node; it also publishes ``controller/predicted_path``."""
 
     def __init__(self, **kwargs: Any) -> None:
-        """Build the NMPC from the parameters (compiled once, cached)."""
-        super().__init__('nmpc_controller', NmpcConfig, NmpcController.from_shared,
-                         predicted_path=True, **kwargs)
+        """Build the node of the roster's ``nmpc_node`` entry from its parameters."""
+        super().__init__(ENTRY, predicted_path=True, **kwargs)
 
 
 def main(args: list[str] | None = None) -> None:

@@ -27,8 +27,9 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from ..config import ConfigError, from_values, param_specs, ParamSpec, validate_value
+from ..loop.status import Status
 
-__all__ = ['ConfiguredNode', 'run_node', 'OK', 'WARN', 'ERROR', 'STALE']
+__all__ = ['ConfiguredNode', 'RosLog', 'run_node', 'OK', 'WARN', 'ERROR', 'STALE']
 
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
@@ -57,6 +58,36 @@ def _plain(value: Any) -> Any:
     if value is None or isinstance(value, (bool, int, float, str)):
         return value
     return tuple(value)
+
+
+class RosLog:
+    """
+    The :class:`~p3at_nmpc.loop.status.Log` of a core loop inside a node: the node's logger.
+
+    A throttled warning (``every`` seconds) is throttled per call site in the loop, as rclpy
+    throttles per call site in a node.
+    """
+
+    def __init__(self, node: Node) -> None:
+        """Log through ``node``'s logger, throttled on ``node``'s clock."""
+        self._node = node
+        self._last: dict[tuple[str, int], int] = {}
+
+    def info(self, text: str) -> None:
+        """Log an informational line."""
+        self._node.get_logger().info(text)
+
+    def warning(self, text: str, every: float = 0.0) -> None:
+        """Log a warning, at most once per ``every`` seconds for its call site."""
+        if every > 0.0:
+            caller = sys._getframe(1)
+            site = (caller.f_code.co_filename, caller.f_lineno)
+            now = self._node.get_clock().now().nanoseconds
+            last = self._last.get(site)
+            if last is not None and 0 <= now - last < every * 1e9:
+                return
+            self._last[site] = now
+        self._node.get_logger().warning(text)
 
 
 class ConfiguredNode(Node):
@@ -106,13 +137,17 @@ class ConfiguredNode(Node):
 
     def publish_diagnostics(self) -> None:
         """Publish this node's status on ``/diagnostics`` (called every second)."""
-        level, message, values = self.diagnostic_values()
-        status = DiagnosticStatus(level=level, name=self.get_name(), message=message,
-                                  hardware_id=self.get_fully_qualified_name())
-        status.values = [KeyValue(key=k, value=_plain_text(v)) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._diagnostics_pub.publish(msg)
+        self.publish_status(Status(*self.diagnostic_values()))
+
+    def publish_status(self, status: Status) -> None:
+        """Publish ``status`` as this node's ``DiagnosticStatus`` on ``/diagnostics``."""
+        msg = DiagnosticStatus(level=status.level, name=self.get_name(),
+                               message=status.message,
+                               hardware_id=self.get_fully_qualified_name())
+        msg.values = [KeyValue(key=k, value=_plain_text(v)) for k, v in status.values.items()]
+        array = DiagnosticArray(status=[msg])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics_pub.publish(array)
 
     def _warn_unknown_parameters(self) -> None:
         known = set(self._specs) | _FOREIGN_PARAMETERS

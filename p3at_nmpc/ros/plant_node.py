@@ -1,15 +1,12 @@
 """
 ``plant_node`` (node ``p3at_plant``): the simulated P3-AT over ROS.
 
-Subscribes ``cmd_vel`` (Twist, or TwistStamped with ``cmd_vel_stamped: true``), integrates
-the true state at ``rate`` Hz with a zero-order hold of the last valid command (clipped to
-the bounds (15)), and publishes every ``dt`` seconds ``ground_truth/odom``,
-``sensors/heading`` and ``sensors/landmarks``; ``world/markers`` (transient local) at start
-and whenever the obstacles change; ``/diagnostics`` every second.
-
-Watchdog: no valid command for ``cmd_vel_timeout`` seconds stops the robot (logged and
-counted in ``watchdog_stops``).  A command with NaN or Inf is rejected, counted in
-``cmd_vel_rejected``, logged at most once per second, and treated as a stop.
+Subscribes ``cmd_vel`` (Twist, or TwistStamped with ``cmd_vel_stamped: true``); a timer at
+``rate`` Hz ticks the :class:`~p3at_nmpc.loop.plant_loop.PlantLoop` (the same object the
+in-process simulation runs: the zero-order hold of the last valid command, clipped to the
+bounds (15), the watchdog, the samples) and publishes every ``dt`` seconds
+``ground_truth/odom``, ``sensors/heading`` and ``sensors/landmarks``; ``world/markers``
+(transient local) at start and whenever the obstacles change; ``/diagnostics`` every second.
 
 Time: by default the node runs in real time on its ROS clock.  With ``clock.publish: true``
 it owns time instead: it publishes ``/clock`` and advances ``real_time_factor`` times faster
@@ -17,6 +14,8 @@ than the wall clock; the other nodes then run with ``use_sim_time: true``.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
@@ -31,8 +30,9 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from .conversions import (command_from_twist, heading_msg, landmarks_msg, MessageError,
                           ODOM_FRAME, odometry_msg)
-from .node_base import ConfiguredNode, ERROR, OK, run_node, WARN
+from .node_base import ConfiguredNode, RosLog, run_node
 from ..config import SharedConfig
+from ..loop.plant_loop import PlantLoop, Sample
 from ..obstacles import obstacles_from_config
 from ..plant import ClockConfig, Plant, PlantConfig
 
@@ -44,25 +44,15 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 
 
 class PlantNode(ConfiguredNode):
-    """The P3-AT simulator node: one :class:`Plant` behind the topics of DESIGN section 4."""
+    """The P3-AT simulator node: a :class:`PlantLoop` behind the topics of the module text."""
 
     def __init__(self) -> None:
-        """Declare parameters, build the plant, and start the integration timer."""
+        """Declare parameters, build the plant and its loop, and start the integration timer."""
         super().__init__('p3at_plant', {'shared': (SharedConfig, ''), 'plant': (PlantConfig, ''),
                                         'clock': (ClockConfig, '')})
         shared, config = self.config('shared'), self.config('plant')
         clock_config = self.config('clock')
         self.plant = Plant(shared, config)
-        self.command = np.zeros(2)
-        self.cmd_vel_rejected = 0
-        self.watchdog_stops = 0
-        self._last_command: Time | None = None
-        self._stopped = True
-        self._ticks = 0
-        self._loop_rate = 0.0
-        self._rate_window_start = self._wall_now()
-        self._next_sample = 0.0
-
         cmd_type = TwistStamped if shared.cmd_vel_stamped else Twist
         self.create_subscription(cmd_type, 'cmd_vel', self._on_cmd_vel, RELIABLE)
         self.odom_pub = self.create_publisher(Odometry, 'ground_truth/odom', RELIABLE)
@@ -73,106 +63,59 @@ class PlantNode(ConfiguredNode):
         period = 1.0 / config.rate
         if clock_config.publish:
             self.clock_pub = self.create_publisher(ClockMsg, '/clock', 10)
-            self._sim_start = self._wall_now()
+            self.loop = PlantLoop(self.plant, 0.0, RosLog(self))
             self.create_timer(period / clock_config.real_time_factor, self._tick,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         else:
-            self._last_tick = self.get_clock().now()
-            self._t0 = self._last_tick
+            self.loop = PlantLoop(self.plant, self._seconds(), RosLog(self))
             self.create_timer(period, self._tick)
         self._publish_markers()
-        self._sample()
+        self._publish_sample(self.loop.sample(self.loop.start))
         self.get_logger().info(
             f'P3-AT at {list(np.round(self.plant.state, 3))}, {config.rate:g} Hz, sensors every '
             f'{shared.dt:g} s, {len(self.plant.landmarks)} landmarks, '
             f'{len(self.plant.obstacles)} obstacles, cmd_vel_timeout {config.cmd_vel_timeout:g} s')
 
-    @staticmethod
-    def _wall_now() -> float:
-        return Clock(clock_type=ClockType.STEADY_TIME).now().nanoseconds * 1e-9
-
-    def _now(self) -> Time:
-        """Return the plant's time as a ROS time: simulated (clock mode) or the node clock."""
+    def _seconds(self) -> float:
+        """Return the plant's time [s]: simulated (clock mode) or the node clock's."""
         if self.clock_pub is not None:
-            return Time(nanoseconds=int(round(self.plant.t * 1e9)))
-        return self.get_clock().now()
+            return self.loop.start + self.plant.t
+        return self.get_clock().now().nanoseconds * 1e-9
 
     def _on_cmd_vel(self, msg: Twist | TwistStamped) -> None:
         try:
-            u = command_from_twist(msg)
+            self.loop.on_command(command_from_twist(msg), self._seconds())
         except MessageError as err:
-            self.cmd_vel_rejected += 1
-            self.command = np.zeros(2)
-            self.get_logger().warning(f'rejected cmd_vel ({self.cmd_vel_rejected} so far): '
-                                      f'{err}; stopping', throttle_duration_sec=1.0)
-            return
-        self.command = u
-        self._last_command = self._now()
-        if self._stopped:
-            self._stopped = False
-
-    def _held_command(self) -> np.ndarray:
-        """Return the zero-order-held command, or zero once the watchdog has expired."""
-        if self._last_command is None:
-            return np.zeros(2)
-        age = (self._now() - self._last_command).nanoseconds * 1e-9
-        if age > self.config('plant').cmd_vel_timeout:
-            if not self._stopped:
-                self._stopped = True
-                self.watchdog_stops += 1
-                self.get_logger().warning(
-                    f'no valid cmd_vel for {age:.2f} s (cmd_vel_timeout '
-                    f'{self.config("plant").cmd_vel_timeout:g} s): stopping the robot')
-            self.command = np.zeros(2)
-        return self.command
+            self.loop.on_command(None, self._seconds(), str(err))
 
     def _tick(self) -> None:
-        """Integrate one period and publish the sensors when a sample time is reached."""
+        """Integrate one period and publish the sample when a sample time is reached."""
         if self.clock_pub is not None:
-            step = 1.0 / self.config('plant').rate
-            self.plant.step(self._held_command(), step)
-            self.clock_pub.publish(ClockMsg(clock=self._now().to_msg()))
+            now = self._seconds() + 1.0 / self.config('plant').rate
+            sample = self.loop.tick(now)
+            self.clock_pub.publish(ClockMsg(clock=_time(now).to_msg()))
         else:
-            now = self.get_clock().now()
-            elapsed = (now - self._last_tick).nanoseconds * 1e-9
-            self._last_tick = now
-            if elapsed <= 0.0:
-                return
-            # After a stall (a suspended process), integrate at most one second.
-            self.plant.step(self._held_command(), min(elapsed, 1.0))
-            self.plant.t = (now - self._t0).nanoseconds * 1e-9
-        self._count_tick()
-        if self.plant.t + 1e-9 >= self._next_sample:
-            self._sample()
+            sample = self.loop.tick(self._seconds())
+        if sample is not None:
+            self._publish_sample(sample)
 
-    def _count_tick(self) -> None:
-        self._ticks += 1
-        wall = self._wall_now()
-        if wall - self._rate_window_start >= 1.0:
-            self._loop_rate = self._ticks / (wall - self._rate_window_start)
-            self._ticks = 0
-            self._rate_window_start = wall
-
-    def _sample(self) -> None:
-        """Publish ground truth and one sensor sample, all with the same stamp."""
-        shared = self.config('shared')
-        self._next_sample += shared.dt
-        if self._next_sample <= self.plant.t:
-            self._next_sample = self.plant.t + shared.dt
-        stamp = self._now().to_msg()
-        v, w = self.plant.velocity()
-        self.odom_pub.publish(odometry_msg(stamp, self.plant.state, np.zeros((3, 3)), v, w))
-        if not self.config('plant').sensors_enabled:
+    def _publish_sample(self, sample: Sample) -> None:
+        """Publish ground truth and the sensor sample, all with the sample's stamp."""
+        stamp = _time(sample.t).to_msg()
+        v, w = sample.velocity
+        self.odom_pub.publish(odometry_msg(stamp, sample.pose, np.zeros((3, 3)), v, w))
+        z = sample.measurement
+        if z is None:
             return
-        z = self.plant.measure()
-        self.heading_pub.publish(heading_msg(stamp, z.heading, shared.sigma_heading))
+        self.heading_pub.publish(heading_msg(stamp, z.heading,
+                                             self.config('shared').sigma_heading))
         self.landmarks_pub.publish(landmarks_msg(stamp, z.landmark_ids, z.ranges, z.bearings))
 
     def _publish_markers(self) -> None:
         shared = self.config('shared')
         markers = MarkerArray()
         markers.markers.append(Marker(action=Marker.DELETEALL))
-        stamp = self._now().to_msg()
+        stamp = _time(self._seconds()).to_msg()
         for i, obstacle in enumerate(self.plant.obstacles):
             markers.markers.append(self._marker(
                 'obstacles', i, Marker.CYLINDER, obstacle.x, obstacle.y,
@@ -206,20 +149,15 @@ class PlantNode(ConfiguredNode):
         elif key == 'plant':
             self.plant.config = config
 
-    def diagnostic_values(self):
-        """Return counters and the loop rate for ``/diagnostics`` (DESIGN section 4 keys)."""
-        p = self.plant
-        level, message = OK, 'running'
-        if self._stopped and self._last_command is not None:
-            level, message = WARN, 'stopped: no valid cmd_vel within cmd_vel_timeout'
-        if p.min_clearance < 0.0:
-            level, message = ERROR, f'collision: {p.collisions} obstacle entries'
-        return level, message, {
-            'cmd_vel_rejected': self.cmd_vel_rejected, 'watchdog_stops': self.watchdog_stops,
-            'collisions': p.collisions, 'min_clearance_m': round(p.min_clearance, 6),
-            'loop_rate_hz': round(self._loop_rate, 2), 'sim_time_s': round(p.t, 3),
-            'x': round(float(p.state[0]), 4), 'y': round(float(p.state[1]), 4),
-            'theta': round(float(p.state[2]), 4)}
+    def diagnostic_values(self) -> tuple[int, str, dict[str, Any]]:
+        """Return the loop's status (docs/design.md, section 4 keys)."""
+        status = self.loop.status()
+        return status.level, status.message, status.values
+
+
+def _time(seconds: float) -> Time:
+    """Return a ROS time of ``seconds`` (exact to the nanosecond)."""
+    return Time(nanoseconds=int(round(seconds * 1e9)))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -1,0 +1,71 @@
+"""
+The system that ``p3at launch`` starts, built in-process from the same parameters.
+
+:func:`node_values` reads what each node of the system would receive (files, then
+overrides); :func:`simulation` builds from those values exactly the objects the nodes build
+-- the plant, the estimator and the controller named on the command line, each with its own
+node's parameters, and the loops round them -- into one
+:class:`~p3at_nmpc.loop.simulation.Simulation`, with the transport model of the
+``p3at_sim`` section.  ``p3at sim`` and ``p3at compare`` run it.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any, Mapping, Sequence
+
+from . import roster
+from .params import route_overrides
+from .params_file import load_parameters
+from ..config import from_values, SharedConfig
+from ..loop.control_loop import ControlLoopConfig
+from ..loop.estimator_loop import EstimatorLoopConfig
+from ..loop.simulation import Simulation
+from ..loop.transport import TransportConfig
+from ..plant import PlantConfig
+
+__all__ = ['system_nodes', 'node_values', 'simulation']
+
+PLANT = roster.entry('plant_node').node
+
+
+def system_nodes(estimator: str, controller: str) -> list[str]:
+    """Return the node names of the system (plant, estimator, controller) and ``p3at_sim``."""
+    return [PLANT, roster.chosen('estimator', estimator).node,
+            roster.chosen('controller', controller).node, roster.SIMULATION]
+
+
+def node_values(paths: Sequence[str | os.PathLike[str]], estimator: str, controller: str,
+                overrides: Sequence[str] = ()) -> dict[str, dict[str, Any]]:
+    """
+    Return what each node of the system reads: the files' sections, then ``--set`` texts.
+
+    Raises :class:`~p3at_nmpc.config.ConfigError` for an override no node takes.
+    """
+    nodes = system_nodes(estimator, controller)
+    routed = route_overrides(overrides, nodes)
+    return {n: load_parameters(paths, n, overrides=routed[n]) for n in nodes}
+
+
+def simulation(estimator: str, controller: str, values: Mapping[str, Mapping[str, Any]],
+               duration: float) -> Simulation:
+    """
+    Build the in-process system from each node's parameter ``values`` (node name -> values).
+
+    Raises :class:`~p3at_nmpc.config.ConfigError` for a bad value, as the node would.
+    """
+    est = roster.chosen('estimator', estimator).node
+    ctl = roster.chosen('controller', controller).node
+    shared = from_values(SharedConfig, values[PLANT])
+    estimator_shared = from_values(SharedConfig, values[est])
+    controller_shared = from_values(SharedConfig, values[ctl])
+    return Simulation(
+        shared,
+        roster.build('controller', controller, controller_shared, values[ctl]),
+        roster.build('estimator', estimator, estimator_shared, values[est]),
+        duration=duration,
+        plant_config=from_values(PlantConfig, values[PLANT]),
+        loop_config=from_values(ControlLoopConfig, values[ctl]),
+        estimator_config=from_values(EstimatorLoopConfig, values[est]),
+        transport=from_values(TransportConfig, values.get(roster.SIMULATION, {})),
+        estimator_shared=estimator_shared)

@@ -1,0 +1,400 @@
+"""
+The controller's loop: everything between a received estimate and a sent command.
+
+``nmpc_node`` and ``dfl_node`` (:mod:`p3at_nmpc.ros.controller_node`) and the in-process
+:class:`~p3at_nmpc.loop.simulation.Simulation` run the same :class:`ControlLoop` around the
+same controller object; a node only converts messages and calls it:
+
+- :meth:`ControlLoop.on_estimate` takes ``odometry/filtered`` (a pose at its stamp, the
+  sensor sample it fused); :meth:`ControlLoop.reject_estimate` counts one that could not be
+  read;
+- :meth:`ControlLoop.tick`, every control period ``dt``, returns the :class:`Tick` to
+  publish: the command (``cmd_vel``), the nominal reference (``reference/current``), the
+  predicted path, and whether the status just rose to ERROR (publish it at once);
+- :meth:`ControlLoop.status` is the diagnostic status (:meth:`ControlLoop.published` after
+  each publication).
+
+At a tick:
+
+1. **Fresh odometry?** None yet, or none received for ``odom_timeout`` seconds: the command
+   is zero and the trajectory clock stands still (:mod:`.supervision`).  So does a tick
+   that comes after the loop missed its ticks for that long (a frozen process: the robot's
+   watchdog has stopped it meanwhile), so that the reference does not run away from it.
+2. **Latency compensation** (``latency_compensation``): the estimate is carried from its
+   stamp to the tick under the commands sent since (:class:`.commands.CommandHistory`).
+3. **The controller** computes ``(u, info)`` at the trajectory time; the tracking-error
+   monitor may stop the robot (:mod:`.supervision`).
+4. **The safety check** of (19) (:class:`~p3at_nmpc.control.safety.SafetyCheck`): a command
+   whose arc over ``safety.lookahead`` would take the robot into an inflated obstacle is
+   slowed (the controller is told what was sent).
+5. The command is recorded for step 2 and for the figures.
+
+Diagnostics (docs/design.md, section 4 keys first): ``solve_time_ms`` (last step),
+``solve_time_ms_max`` (since start), ``status`` (last step's status word), ``iterations``,
+``max_slack`` (the worst obstacle slack since the last publication, so that no step's slack
+goes unseen between two), ``deadline_misses`` (steps whose compute took longer than
+``dt``), ``fallback_steps``; then ``odometry_rejected``, ``active_detour``,
+``infeasible_steps``, ``safety_interventions`` and ``tracking_stops`` (since start),
+``tracking_error_m`` (last step: estimate against the nominal reference) and, with
+obstacles, ``estimate_clearance_m`` (the least clearance of the estimate since the last
+publication; negative: inside an obstacle).  The level is the worst that applies:
+
+- ERROR: since the last publication, the estimate was inside an obstacle (clearance < 0); or
+  it was inside an inflated obstacle whose slack of (19) exceeded what the back-off absorbs
+  (``1 - 1/(1 + eps)^2``: the plan goes into the real obstacle from there); or avoidance was
+  infeasible and the robot stopped (status ``infeasible``, see
+  :mod:`p3at_nmpc.control.avoidance`).  Now: the solver failed for more than
+  ``max_fallback_steps``; the tracking-error stop;
+- WARN: no fresh odometry; an invalid pose; the solver failed and the shifted previous plan
+  is followed; the tracking error above ``tracking_error_warn`` for ``tracking_error_time``;
+  the safety check changed a command since the last publication; a slack beyond the
+  back-off with the estimate outside that obstacle, the plan relaxed only beyond
+  ``avoidance_lookahead`` (not a stop: for a few samples after an obstacle appears on the
+  path the RTI's plan still runs through it, until its iterations push the plan round);
+- OK: ``tracking``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from .commands import CommandHistory
+from .status import Log, Status, worst
+from .supervision import TrackingMonitor, TrajectoryClock
+from ..config import ConfigError, param
+from ..control.avoidance import SLACK_TOLERANCE
+from ..control.safety import Intervention, SafetyCheck
+from ..interfaces import ControlInfo
+from ..obstacles import clearance, penetration
+
+__all__ = ['ControlLoopConfig', 'ControlLoop', 'Tick']
+
+
+@dataclass(frozen=True)
+class ControlLoopConfig:
+    """The loop round a controller (both controller nodes read these)."""
+
+    odom_timeout: float = param(
+        0.5, 'odometry/filtered older than this (node clock) or none yet: command zero '
+        'velocity [s]', lo=0.0, lo_open=True, hi=60.0)
+    tracking_error_warn: float = param(
+        0.5, 'warn when the estimate stays farther than this from the nominal reference for '
+        'tracking_error_time [m]; 0: off', lo=0.0, hi=1000.0)
+    tracking_error_stop: float = param(
+        1.0, 'stop (zero velocity, ERROR) when the estimate stays farther than this from the '
+        'nominal reference for tracking_error_time, until it is back below '
+        'tracking_error_warn [m]; 0: off', lo=0.0, hi=1000.0)
+    tracking_error_time: float = param(
+        3.0, 'how long the tracking error must stay above a bound to warn or stop [s]',
+        lo=0.0, hi=3600.0)
+    latency_compensation: bool = param(
+        True, 'predict the estimate from its stamp (the sensor sample) to the control tick '
+        'with (1) under the commands sent since; false: take it as the pose at the tick')
+    safety_lookahead: float = param(
+        0.3, 'safety check of every command: one whose arc would take the robot into an '
+        'inflated obstacle r_o (1 + eps), or deeper into one, within this time is slowed '
+        '(angular rate kept) [s]; 0: off', name='safety.lookahead', lo=0.0, hi=10.0)
+
+    def __post_init__(self) -> None:
+        """Check that the stop bound is not below the warning bound."""
+        if self.tracking_error_warn and self.tracking_error_stop and \
+                self.tracking_error_stop < self.tracking_error_warn:
+            raise ConfigError(
+                f"parameter 'tracking_error_stop' = {self.tracking_error_stop:g} is below "
+                f"'tracking_error_warn' = {self.tracking_error_warn:g}: allowed 0 (off) or "
+                'at least tracking_error_warn')
+
+
+@dataclass
+class Tick:
+    """What one control step publishes."""
+
+    u: np.ndarray  # the command [v, w] to send
+    info: ControlInfo | None  # the controller's report; None: the loop held the robot
+    alarm: bool = False  # the status rose to ERROR at this step: publish it now
+
+    @property
+    def reference(self) -> np.ndarray | None:
+        """Return the nominal reference [xr, yr, thr, vr, wr] of the step (None: none)."""
+        if self.info is None or not np.all(np.isfinite(self.info.reference)):
+            return None
+        return self.info.reference
+
+    @property
+    def predicted(self) -> np.ndarray:
+        """Return the controller's predicted poses (N + 1, 3) (empty: none, or not finite)."""
+        if self.info is None or not np.all(np.isfinite(self.info.predicted)):
+            return np.zeros((0, 3))
+        return self.info.predicted
+
+
+class _NullLog:
+    def info(self, text: str) -> None:
+        pass
+
+    def warning(self, text: str, every: float = 0.0) -> None:
+        pass
+
+
+class ControlLoop:
+    """A controller behind the loop of the module text; times are seconds on one clock."""
+
+    def __init__(self, controller: Any, config: ControlLoopConfig, dt: float,
+                 log: Log | None = None) -> None:
+        """Run ``controller`` every ``dt`` [s] with the loop's ``config``."""
+        self.controller = controller
+        self.config = config
+        self.dt = float(dt)
+        self.log = log or _NullLog()
+        self.clock = TrajectoryClock()
+        self.tracking = TrackingMonitor(config)
+        self.safety = SafetyCheck(config.safety_lookahead, controller.obstacles)
+        self.history = CommandHistory(horizon=config.odom_timeout)
+        self._pose: np.ndarray | None = None  # the latest estimate, at its stamp
+        self._stamp = 0.0  # its stamp [s] (<= 0: none)
+        self._received: float | None = None
+        self._last_tick: float | None = None
+        self.at_tick: np.ndarray | None = None  # the pose the last step used
+        self.info: ControlInfo | None = None
+        self.estimates_rejected = 0
+        self.solve_time_max = 0.0
+        self.deadline_misses = 0
+        self.infeasible_steps = 0
+        self.safety_interventions = 0
+        self._waiting = 'no odometry yet'
+        self._published_level = 0
+        self._reset_window()
+
+    # --- inputs ------------------------------------------------------------------------
+
+    @property
+    def obstacles(self) -> tuple:
+        """Return the obstacles the controller and the safety check avoid."""
+        return self.controller.obstacles
+
+    def set_obstacles(self, obstacles: Any) -> None:
+        """Give the controller and the safety check new obstacles."""
+        self.controller.set_obstacles(obstacles)
+        self.safety.set_obstacles(self.controller.obstacles)
+
+    def configure(self, config: ControlLoopConfig) -> None:
+        """Take a runtime change of the loop's parameters."""
+        self.config = config
+        self.tracking.config = config
+        self.safety.lookahead = config.safety_lookahead
+        self.history.horizon = config.odom_timeout
+
+    def on_estimate(self, pose: np.ndarray, stamp: float, now: float) -> None:
+        """Take an estimate (pose at ``stamp``; ``stamp <= 0``: unknown) received at ``now``."""
+        pose = np.asarray(pose, dtype=float).reshape(-1)
+        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+            self.reject_estimate(f'pose {pose.tolist()} is not three finite numbers')
+            return
+        self._pose = pose
+        self._stamp = float(stamp) if math.isfinite(stamp) else 0.0
+        self._received = float(now)
+        if not self.clock.started:
+            self.clock.start(now)
+            self.log.info('first valid odometry: the trajectory clock starts now')
+
+    def reject_estimate(self, reason: str) -> None:
+        """Count an estimate message that could not be read (the estimate is kept)."""
+        self.estimates_rejected += 1
+        self.log.warning(f'ignored odometry/filtered ({self.estimates_rejected} so far): '
+                         f'{reason}', every=2.0)
+
+    # --- the step ------------------------------------------------------------------------
+
+    def tick(self, now: float) -> Tick:
+        """Run one control step at ``now`` [s] (see the module text)."""
+        now = float(now)
+        if self._last_tick is not None and now - self._last_tick > self.config.odom_timeout:
+            self.clock.hold(self._last_tick + self.dt)  # the robot stood meanwhile
+        self._last_tick = now
+        timeout = self.config.odom_timeout
+        if self._received is None:
+            return self._stop('no odometry yet on odometry/filtered', now)
+        age = now - self._received
+        if age > timeout:
+            return self._stop(f'odometry/filtered is {age:.2f} s old (odom_timeout '
+                              f'{timeout:g} s)', now)
+        self._waiting = ''
+        pose = self._pose
+        if self.config.latency_compensation and self._stamp > 0.0:
+            pose = self.history.predict(pose, self._stamp, now)
+        self.at_tick = pose
+        t = self.clock.run(now)
+        start = time.perf_counter()
+        u, info = self.controller.compute(pose, t)
+        compute = time.perf_counter() - start
+        info.solve_time = info.solve_time or compute
+        u = np.asarray(u, dtype=float)
+        if info.status != 'invalid_input':
+            error = math.hypot(pose[0] - info.reference[0], pose[1] - info.reference[1])
+            if math.isfinite(error):
+                self.tracking.update(error, now)
+        if self.tracking.stopped:
+            u = np.zeros(2)
+            if self.tracking.resume_due():
+                self._resume(pose, now)
+        if self.tracking.stopped or (info.status != 'ok' and not np.any(u)):
+            self.clock.hold(now)
+        if not np.all(np.isfinite(u)):  # the controllers never return one; never pass it on
+            u = np.zeros(2)
+        u, intervention = self.safety.filter(pose, u)
+        if intervention is not None:
+            self._note_intervention(intervention, u)
+        self.info = info
+        self._note(info)
+        self.history.record(now, u)
+        alarm = self._published_level != 2 and self._level() == 2
+        return Tick(u, info, alarm)
+
+    def _resume(self, pose: np.ndarray, now: float) -> None:
+        """Resume after a tracking stop: from the reference point nearest the robot."""
+        t = self.controller.trajectory.nearest_time(pose[:2], self.clock.time(now))
+        self.clock.set(now, t)
+        reset = getattr(self.controller, 'reset', None)
+        if reset is not None:
+            reset()
+        self.tracking.resume()
+        self.log.warning(f'resuming after tracking stop {self.tracking.stops}: the reference '
+                         f'restarts from its nearest point, trajectory time {t:.2f} s')
+
+    def stop(self, now: float) -> np.ndarray:
+        """Return the zero command sent when the node goes (it is recorded too)."""
+        self.history.record(float(now), np.zeros(2))
+        return np.zeros(2)
+
+    def _stop(self, reason: str, now: float) -> Tick:
+        """Hold the robot still: zero command, the clock stands, and say why."""
+        self._waiting = reason
+        self.clock.hold(now)
+        self.history.record(now, np.zeros(2))
+        self.log.warning(f'{reason}: commanding zero velocity', every=2.0)
+        return Tick(np.zeros(2), None)
+
+    def _note_intervention(self, intervention: Intervention, u: np.ndarray) -> None:
+        self.safety_interventions += 1
+        self._intervention = intervention
+        applied = getattr(self.controller, 'applied', None)
+        if applied is not None:
+            applied(u)
+
+    def _note(self, info: ControlInfo) -> None:
+        """Keep the worst figures of the steps since the last publication."""
+        self.solve_time_max = max(self.solve_time_max, info.solve_time)
+        if info.solve_time > self.dt:
+            self.deadline_misses += 1
+        self._worst_slack = max(self._worst_slack, float(info.max_slack))
+        excess = getattr(self.controller, 'slack_beyond_backoff', None)
+        if info.max_slack > SLACK_TOLERANCE and excess is not None:
+            slack, backoff, index = excess()
+            if slack - backoff > SLACK_TOLERANCE:
+                inside = penetration(self.at_tick[:2], self.obstacles[index:index + 1])[0] > 0
+                key = 'here' if inside else 'ahead'
+                kept = self._relaxed.get(key)
+                if kept is None or slack - backoff > kept[0] - kept[1]:
+                    self._relaxed[key] = (slack, backoff, index)
+        if info.status == 'infeasible':
+            self.infeasible_steps += 1
+            blocked = getattr(self.controller, 'blocked', None)
+            self._blocked = blocked.describe() if blocked is not None else 'no way round'
+        if self.obstacles and info.status != 'invalid_input':
+            gap = float(clearance(self.at_tick[:2], self.obstacles))
+            self._least_clearance = min(self._least_clearance, gap)
+
+    def _reset_window(self) -> None:
+        """Start the figures kept between two publications afresh."""
+        self._worst_slack = 0.0
+        #: Slack beyond the back-off (slack, back-off, obstacle), with the estimate inside
+        #: that obstacle's back-off ('here') or outside it (only the plan: 'ahead').
+        self._relaxed: dict[str, tuple[float, float, int]] = {}
+        self._least_clearance = math.inf
+        self._blocked = ''
+        self._intervention: Intervention | None = None
+
+    # --- what the node publishes besides the command ------------------------------------
+
+    def reference_path(self, samples: int = 400) -> np.ndarray:
+        """Return the whole nominal reference (one period, or the open curve) (samples, 3)."""
+        return self.controller.trajectory.path(samples)
+
+    def published(self, status: Status, periodic: bool = True) -> None:
+        """Note that ``status`` went out; a periodic publication starts the window afresh."""
+        self._published_level = status.level
+        if periodic:
+            self._reset_window()
+
+    def _assess(self) -> tuple[list[str], list[str]]:
+        """Return the errors and warnings of the module text, most important first."""
+        info = self.info
+        errors: list[str] = []
+        warnings: list[str] = []
+        if self._least_clearance < 0.0:
+            errors.append('estimate inside an obstacle (clearance '
+                          f'{self._least_clearance:.3f} m)')
+        if self._blocked:
+            errors.append(f'avoidance infeasible: stopped ({self._blocked})')
+        elif 'here' in self._relaxed:
+            slack, backoff, index = self._relaxed['here']
+            errors.append(f'inside inflated obstacle {index}, its avoidance relaxed beyond the '
+                          f'back-off: slack {slack:.3f} > {backoff:.3f}')
+        elif 'ahead' in self._relaxed:
+            slack, backoff, index = self._relaxed['ahead']
+            warnings.append(f'the plan runs into obstacle {index} (slack {slack:.3f} beyond the '
+                            f'{backoff:.3f} the back-off absorbs), beyond avoidance_lookahead: '
+                            're-planning')
+        if self.tracking.stopped:
+            errors.append(self.tracking.describe())
+        elif self.tracking.warning:
+            warnings.append(self.tracking.describe())
+        if self._intervention is not None:
+            warnings.append(self._intervention.describe(self.obstacles))
+        limit = getattr(self.controller.config, 'max_fallback_steps', None)
+        if self._waiting:
+            warnings.insert(0, f'{self._waiting}: commanding zero velocity')
+        elif info is not None and info.status == 'invalid_input':
+            warnings.append('invalid pose or time refused: commanding zero velocity')
+        elif info is not None and info.status not in ('ok', 'infeasible'):
+            if limit is None:
+                warnings.append(f'controller {info.status}: commanding zero velocity')
+            elif info.fallback_steps > limit:
+                errors.append(f'solver {info.status}: stopped after {info.fallback_steps} '
+                              f'failed samples (max_fallback_steps {limit})')
+            else:
+                warnings.append(f'solver {info.status}: following the shifted previous plan '
+                                f'({info.fallback_steps} of {limit})')
+        return errors, warnings
+
+    def _level(self) -> int:
+        errors, warnings = self._assess()
+        return 2 if errors else (1 if warnings else 0)
+
+    def status(self) -> Status:
+        """Return the diagnostic status of the module text (computing it resets nothing)."""
+        info = self.info
+        values: dict[str, Any] = {
+            'solve_time_ms': round(info.solve_time * 1e3, 4) if info else 0.0,
+            'solve_time_ms_max': round(self.solve_time_max * 1e3, 4),
+            'status': info.status if info else 'waiting',
+            'iterations': info.iterations if info else 0,
+            'max_slack': round(self._worst_slack, 6),
+            'deadline_misses': self.deadline_misses,
+            'fallback_steps': info.fallback_steps if info else 0,
+            'odometry_rejected': self.estimates_rejected,
+            'active_detour': bool(info.active_detour) if info else False,
+            'infeasible_steps': self.infeasible_steps,
+            'safety_interventions': self.safety_interventions,
+            'tracking_stops': self.tracking.stops,
+            'tracking_error_m': round(self.tracking.error, 4),
+        }
+        if math.isfinite(self._least_clearance):
+            values['estimate_clearance_m'] = round(self._least_clearance, 4)
+        level, message = worst(*self._assess(), ok='tracking')
+        return Status(level, message, values)

@@ -1,0 +1,101 @@
+"""The shipped YAML, the README and the parameter schema agree; overrides are routed right."""
+
+from __future__ import annotations
+
+from p3at_nmpc.app import roster
+from p3at_nmpc.app.params import node_specs, parameter_tables, route_overrides
+from p3at_nmpc.app.params_file import load_parameters, parse_assignment
+from p3at_nmpc.config import ConfigError, validate_value
+import pytest
+from support.paths import CONFIG, ROOT
+import yaml
+
+
+@pytest.mark.parametrize('node', roster.node_names() + (roster.SIMULATION,))
+def test_shipped_yaml_sets_only_declared_parameters_with_valid_values(node):
+    specs = node_specs(node)
+    values = load_parameters([CONFIG], node)
+    unknown = sorted(set(values) - set(specs))
+    assert not unknown, f'{node} would warn about {unknown}'
+    for name, value in values.items():
+        validate_value(specs[name], value)  # raises ConfigError on a bad shipped value
+
+
+def test_every_declared_parameter_is_documented_in_the_shipped_yaml():
+    document = yaml.safe_load(CONFIG.read_text())
+    present = set()
+    for section in document.values():
+        present |= set(section['ros__parameters'])
+    text = CONFIG.read_text()
+    for node in roster.node_names() + (roster.SIMULATION,):
+        for name in node_specs(node):
+            if node == 'p3at_recorder' and name == 'output':
+                continue  # a per-run value: p3at launch and users set it
+            assert name in present, f'{node}: {name} is missing from config/p3at.yaml'
+    # robot_localization's ekf.yaml is the model: every parameter, or a group of parameter
+    # lines, sits under a comment.
+    lines = text.splitlines()
+
+    def is_parameter(line: str) -> bool:
+        stripped = line.strip()
+        return bool(stripped) and not stripped.startswith('#') and not stripped.endswith(':')
+    for i, line in enumerate(lines):
+        if not is_parameter(line):
+            continue
+        j = i - 1
+        while j >= 0 and is_parameter(lines[j]):
+            j -= 1
+        assert j >= 0 and lines[j].strip().startswith('#'), \
+            f'config line {i + 1} ({line.strip()}) has no comment above it'
+
+
+def test_readme_holds_the_current_parameter_tables():
+    readme = (ROOT / 'README.md').read_text()
+    start = readme.index('<!-- parameter tables')
+    start = readme.index('\n', start) + 1
+    end = readme.index('<!-- end of parameter tables -->')
+    assert readme[start:end].strip() == parameter_tables().strip(), \
+        'README parameter tables are stale: regenerate with python -m p3at_nmpc.app.params'
+
+
+def test_overrides_go_only_to_nodes_that_declare_them():
+    routed = route_overrides(['trajectory.speed=0.3', 'rate=200', 'flush_period=0.1'],
+                             ['p3at_plant', 'p3at_recorder'])
+    assert routed['p3at_plant'] == {'trajectory.speed': 0.3, 'rate': 200.0}
+    assert routed['p3at_recorder'] == {'trajectory.speed': 0.3, 'flush_period': 0.1}
+    routed = route_overrides(['p3at_plant:seed=7'], ['p3at_plant', 'p3at_recorder'])
+    assert routed == {'p3at_plant': {'seed': 7}, 'p3at_recorder': {}}
+
+
+@pytest.mark.parametrize('text, words', [
+    ('no_such_parameter=1', "'no_such_parameter'"),
+    ('rate=-5', "'rate'"),
+    ('ghost_node:rate=5', "'ghost_node'"),
+    ('rate', 'NAME=VALUE'),
+])
+def test_bad_overrides_are_refused_before_anything_starts(text, words):
+    with pytest.raises(ConfigError, match=words):
+        route_overrides([text], ['p3at_plant'])
+
+
+def test_yaml_sections_match_as_rcl_matches_them(tmp_path):
+    f = tmp_path / 'p.yaml'
+    f.write_text(yaml.safe_dump({
+        '/**': {'ros__parameters': {'dt': 0.2, 'seed': 1}},
+        '/**/p3at_plant': {'ros__parameters': {'seed': 2}},
+        '/robot1/p3at_plant': {'ros__parameters': {'rate': 50.0}},
+        'other_node': {'ros__parameters': {'seed': 9}},
+        '/**/q': {'ros__parameters': {'nested': {'a': 1}, 'empty': []}},
+    }))
+    assert load_parameters([f], 'p3at_plant') == {'dt': 0.2, 'seed': 2}
+    assert load_parameters([f], 'p3at_plant', '/robot1') == {'dt': 0.2, 'seed': 2, 'rate': 50.0}
+    assert load_parameters([f], 'other_node')['seed'] == 9
+    assert load_parameters([f], 'q') == {'dt': 0.2, 'seed': 1, 'nested.a': 1, 'empty': []}
+    assert load_parameters([f], 'p3at_plant', overrides={'seed': 5})['seed'] == 5
+
+
+def test_assignments_are_read_as_yaml():
+    assert parse_assignment('obstacles.x=[1, 2.5]') == ('obstacles.x', [1, 2.5])
+    assert parse_assignment('cmd_vel_stamped=true') == ('cmd_vel_stamped', True)
+    with pytest.raises(ConfigError):
+        parse_assignment('x=[1,')

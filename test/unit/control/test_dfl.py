@@ -1,0 +1,53 @@
+"""The DFL law (24) alone: its interface, its bounds, bad input, the compensator state."""
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+import numpy as np
+from p3at_nmpc.config import SharedConfig
+from p3at_nmpc.control.dfl import DflConfig, DflController
+from p3at_nmpc.interfaces import Controller
+from p3at_nmpc.obstacles import Obstacle
+from p3at_nmpc.trajectory import Circle
+import pytest
+
+CIRCLE = Circle((0.0, 0.0), 2.0, 0.5)
+OBSTACLE = Obstacle(-2.0, 0.0, 0.3, 0.1)  # on the circle, met at t = 4 pi s
+
+
+def test_controller_satisfies_the_interface_and_starts_at_vr():
+    controller = DflController.from_shared(DflConfig(), SharedConfig())
+    assert isinstance(controller, Controller)
+    u, info = controller.compute(np.array([2.3, 0.0, 1.77]), 0.0)
+    assert u[0] == pytest.approx(0.5)  # xi(0) = vr(0)
+    assert info.status == 'ok' and not info.active_detour
+    np.testing.assert_allclose(info.reference, [2.0, 0.0, np.pi / 2, 0.5, 0.25], atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-20, 20), st.floats(-20, 20), st.floats(-10, 10), st.floats(0, 200),
+       st.floats(0.01, 5.0))
+def test_outputs_stay_finite_and_bounded(x, y, theta, t, gap):
+    controller = DflController(DflConfig(), CIRCLE, [OBSTACLE], limits=(0.0, 1.5, 1.0))
+    for k in range(3):
+        u, _ = controller.compute(np.array([x, y, theta]), t + k * gap)
+        assert np.all(np.isfinite(u))
+        assert DflConfig().xi_min <= u[0] <= 1.5
+        assert abs(u[1]) <= 1.0
+
+
+def test_bad_pose_gives_zero_velocity():
+    controller = DflController(DflConfig(), CIRCLE)
+    for pose, t in (([np.nan, 0.0, 0.0], 0.0), ([0.0, 0.0, np.inf], 1.0),
+                    ([1.0, 2.0], 0.0), ([2.0, 0.0, 1.57], np.nan), ([3.5, -1.8e308, 0.0], 0.0),
+                    ([0.0, 2e6, 0.0], 0.0)):
+        u, info = controller.compute(np.array(pose), t)
+        np.testing.assert_array_equal(u, [0.0, 0.0])
+        assert info.status == 'invalid_input'
+
+
+def test_the_compensator_follows_the_command_really_sent():
+    controller = DflController(DflConfig(), CIRCLE)
+    controller.compute(np.array([2.0, 0.0, np.pi / 2]), 0.0)
+    controller.applied(np.array([0.0, 1.0]))
+    u, _ = controller.compute(np.array([2.0, 0.0, np.pi / 2]), 0.0)
+    assert u[0] == pytest.approx(DflConfig().xi_min)  # xi was set to the 0 sent (guarded)

@@ -1,0 +1,43 @@
+"""The warm start (warmstart.py): the plan shifted in time, and committed to a side."""
+
+import numpy as np
+from p3at_nmpc.control.warmstart import PlanShift, SideCommitment
+import pytest
+
+
+def test_shift_interpolates_the_plan_in_time():
+    h = 0.25
+    shift = PlanShift(4, h)
+    t = h * np.arange(5)
+    X = np.column_stack([1.0 + 0.5 * t, -0.2 * t, 0.1 * t])  # uniform motion
+    U = np.array([[1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [4.0, 0.0]])
+    for tau in (0.1, 0.25, 0.6):
+        Xs, Us = X.copy(), U.copy()
+        shift(Xs, Us, tau)
+        np.testing.assert_allclose(Xs, np.column_stack(
+            [1.0 + 0.5 * (t + tau), -0.2 * (t + tau), 0.1 * (t + tau)]), atol=1e-12)
+        # Each new interval averages the old zero-order hold over [tau + k h, tau + (k+1) h].
+        start = tau + h * np.arange(4)
+        fine = np.linspace(0.0, 1.0, 2001)[:-1] + 0.5 / 2000
+        held = U[np.minimum(((start[:, None] + h * fine) / h).astype(int), 3), 0]
+        np.testing.assert_allclose(Us[:, 0], held.mean(axis=1), atol=2e-3)
+
+
+def test_commitment_moves_only_nodes_heading_into_the_obstacle():
+    commit = SideCommitment(margin=0.2)
+    commit.set_obstacles(np.array([[0.0, 0.0, 0.33, 1.0], [5.0, 5.0, 1.0, 0.0]]))
+    X = np.array([[-2.0, 0.0, 0.0],     # node 0 is never moved
+                  [-0.45, 0.01, 0.0],   # heading at the centre, 0.45 m off: committed
+                  [0.0, 0.4, 0.0],      # beside it, heading past it: left alone
+                  [2.0, 0.0, 0.0]])     # far: left alone
+    before = X.copy()
+    assert commit.apply(X) == 1
+    np.testing.assert_array_equal(X[[0, 2, 3]], before[[0, 2, 3]])
+    # On the circle of radius 0.33 + 0.2, at the same distance along the heading, on the
+    # side of the centre its heading passes (the centre lies right: pass left, y > 0).
+    assert np.hypot(*X[1, :2]) == pytest.approx(0.53)
+    assert X[1, 0] == pytest.approx(-0.45)
+    assert X[1, 1] > 0.0
+    tangent = np.array([np.cos(X[1, 2]), np.sin(X[1, 2])])
+    assert tangent @ X[1, :2] == pytest.approx(0.0, abs=1e-12)  # turned along the circle
+    assert tangent[0] > 0.0  # still forward
