@@ -143,6 +143,9 @@
     # tick: predict it to the tick with (1) under the commands sent since (false: take it
     # as it is, and the robot runs a few cm ahead of its reference).
     latency_compensation: true
+    # Safety check of every command: one whose arc would take the robot into an inflated
+    # obstacle r_o (1 + eps) within this time is slowed, its turn kept [s]; 0: off.
+    safety.lookahead: 0.3
     # Prediction horizon T_H = horizon_steps * horizon_dt: the paper's real robot used
     # N = 20 intervals of 0.25 s (5 s). The shooting grid is independent of the control
     # period dt; the warm start is shifted by interpolation.
@@ -188,13 +191,14 @@
     tracking_error_time: 3.0
     # As for the NMPC.
     latency_compensation: true
+    safety.lookahead: 0.3
     # Proportional and derivative gains of (24) (paper: 1.5 and 0.7).
     kp: 1.5
     kd: 0.7
     # Lower bound on xi = v [m/s]: the guard for w = (...) / xi in (24).
     xi_min: 0.05
-    # Fig. 2 detour: follow the circle of radius r_o + d1 while the reference is within
-    # r_o + d1 + d2 of the obstacle [m].
+    # Fig. 2 detour, planned from the robot's state when it comes within r_o + d1 + d2 of an
+    # obstacle in its way: round the circle of radius r_o + d1 (at least r_o (1 + eps)) [m].
     detour_d1: 0.2
     detour_d2: 0.5
 
@@ -214,3 +218,26 @@
     # messages of the last period (recover the rest with p3at bag-repair DIR).
     flush_period: 0.25
     # The bag directory ('output') is set per run: p3at launch --out, or -p output:=DIR.
+
+# Read by p3at sim and p3at compare only (no node has this name): how the in-process
+# simulation models DDS between the nodes. Each link delays a message by 'delay' plus an
+# exponential extra of mean 'jitter' [s], in order; measured here over Fast DDS
+# (python -m p3at_nmpc.benchmarks.transport BAG reads them off a p3at launch bag).
+/**/p3at_sim:
+  ros__parameters:
+    # false: an ideal transport (no delay, the controller ticks right after each sample).
+    transport.enabled: true
+    # The plant's sample to the estimate published (transport and the estimator's update).
+    transport.sensors.delay: 0.0030
+    transport.sensors.jitter: 0.0022
+    # The estimate to the controller.
+    transport.odometry.delay: 0.0004
+    transport.odometry.jitter: 0.0017
+    # The controller's tick to the plant (the solve and the transport).
+    transport.cmd_vel.delay: 0.0015
+    transport.cmd_vel.jitter: 0.0019
+    # Probability that a link loses a message.
+    transport.drop: 0.0
+    # The controller's ticks after the plant's samples, as a fraction of dt; -1: drawn per
+    # run from the seed (the nodes start at no particular time).
+    transport.controller_phase: -1.0

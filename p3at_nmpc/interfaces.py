@@ -1,15 +1,17 @@
 """
-The two interfaces the simulation and the nodes share (DESIGN section 1).
+The two interfaces the loops rely on (docs/design.md, section 1).
 
 An :class:`Estimator` turns commanded controls and measurements into a pose estimate with
 its covariance; a :class:`Controller` turns a pose estimate and a time into a command.  The
-same objects run inside :mod:`p3at_nmpc.loop.simulation` and inside the rclpy nodes.
+loops of :mod:`p3at_nmpc.loop` run them, in the nodes and in the simulation alike; what a
+loop asks of them beyond the paper's three calls (counters, a warning, the obstacles, the
+trajectory) is part of the interface, so that any object that has it runs in both.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -83,10 +85,28 @@ class Estimator(Protocol):
     def estimate(self) -> tuple[np.ndarray, np.ndarray]:
         """Return the current pose estimate, shape (3,), and its covariance, shape (3, 3)."""
 
+    #: Counters since the start (:class:`p3at_nmpc.estimation.common.EstimatorStats`).
+    stats: Any
+    #: Whether a sample has fixed the pose: before, the loop publishes nothing.
+    localised: bool
+    #: What the node reports as WARN ('' for nothing).
+    warning: str
+
+    def diagnostics(self) -> dict[str, object]:
+        """Return the estimator's own figures for the status."""
+
 
 @runtime_checkable
 class Controller(Protocol):
     """A tracking controller: NMPC or DFL (paper section III.B and IV.B)."""
 
+    #: The nominal reference (17) it tracks (:class:`p3at_nmpc.trajectory.Trajectory`).
+    trajectory: Any
+    #: The obstacles it avoids (the loop's safety check avoids them too).
+    obstacles: tuple
+
     def compute(self, x_hat: np.ndarray, t: float) -> tuple[np.ndarray, ControlInfo]:
         """Return the command ``[v, w]`` for pose ``x_hat`` at trajectory time ``t`` [s]."""
+
+    def set_obstacles(self, obstacles: Any) -> None:
+        """Replace the obstacles (a runtime change)."""

@@ -49,16 +49,16 @@ TOLERANCE_SHARE = 0.25
 class Intervention:
     """A command the check changed: why, and to what."""
 
-    obstacle: int  # index in the check's obstacle list
+    index: int  # in the check's obstacle list
+    obstacle: Obstacle
     ahead: float  # when the unchanged arc would have gone too deep [s from now]
     scale: float  # the linear-speed scale applied
 
-    def describe(self, obstacles: Sequence[Obstacle]) -> str:
+    def describe(self) -> str:
         """One line for a diagnostic message."""
-        o = obstacles[self.obstacle]
+        o = self.obstacle
         return (f'safety check slowed the command to {self.scale:g} of its speed: it would '
-                f'enter obstacle {self.obstacle} at ({o.x:.2f}, {o.y:.2f}) in '
-                f'{self.ahead:.2f} s')
+                f'enter obstacle {self.index} at ({o.x:.2f}, {o.y:.2f}) in {self.ahead:.2f} s')
 
 
 class SafetyCheck:
@@ -92,7 +92,7 @@ class SafetyCheck:
         k = int(np.argmin(bad.any(axis=1)))  # the first scale that passes
         i = int(np.argmax(np.where(bad[0], keep - closest[0], -np.inf)))
         out = np.array([v * SCALES[k], w])
-        return out, Intervention(i, float(when[0, i]), float(SCALES[k]))
+        return out, Intervention(i, self.obstacles[i], float(when[0, i]), float(SCALES[k]))
 
 
 def _closest(pose: np.ndarray, speeds: np.ndarray, w: float, lookahead: float,

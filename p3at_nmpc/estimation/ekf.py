@@ -30,8 +30,8 @@ import numpy as np
 
 from .common import (checked_command, checked_prior, EstimatorStats, initial_state,
                      pack_measurement, stamp_tolerance)
-from .consistency import (Consistency, ConsistencyConfig, gate_distances, gated_mask,
-                          Localisable, Screening)
+from .consistency import Consistency, ConsistencyConfig, Localisable, Screening
+from .gate import gate_distances, gated_mask
 from .kalman import measurement_update, time_update
 from .models import (control_variances, dynamics_function, EstimationModel, landmark_positions,
                      measurement_function, measurement_variances, N_NOISE, noise_parameters,
@@ -88,7 +88,7 @@ def correct_function(model: EstimationModel, n_landmarks: int) -> ca.Function:
 
     The gain term of (22), fusing the groups within the innovation gate (``gate2`` its
     square, negative: none); ``refused`` counts the others, ``d2`` holds every group's
-    squared Mahalanobis distance (:func:`~p3at_nmpc.estimation.consistency.gate_distances`).
+    squared Mahalanobis distance (:func:`~p3at_nmpc.estimation.gate.gate_distances`).
     """
     ny = 1 + 2 * n_landmarks
     s = ca.SX.sym('s', _NS)

@@ -54,7 +54,7 @@ from typing import NamedTuple
 
 import casadi as ca
 
-from .consistency import gate_distances, gated_mask
+from .gate import gate_distances, gated_mask
 from .kalman import information_update, innovations, time_update
 from .models import (control_variances, dynamics_function, EstimationModel,
                      measurement_function, measurement_variances, N_NOISE)

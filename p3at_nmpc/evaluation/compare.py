@@ -2,7 +2,8 @@
 The paper's four cases (EKF-DFL, MHE-DFL, MHE-NMPC, EKF-NMPC) over seeds: ``p3at compare``.
 
 Every case runs the in-process system (:mod:`p3at_nmpc.app.system`: the nodes' very loops
-with the transport model between them) of a named :class:`Scenario` for each seed, with common random numbers: a seed is the plant's seed, so
+with the transport model between them) of a named :class:`~.scenarios.Scenario` for each
+seed, with common random numbers: a seed is the plant's seed, so
 the same seed gives every case the same actuator and sensor noise draws (the true paths then
 differ only through the controls).  Runs are spread over worker processes; the figures of each
 case are reduced to :class:`~p3at_nmpc.evaluation.metrics.Metrics` in the worker, and the
@@ -32,6 +33,7 @@ from typing import Any, Callable, Mapping, Sequence, TextIO
 
 from .metrics import (compute_metrics, DEFAULT_COLUMNS, markdown_table, Metrics, summarise,
                       Summary, World)
+from .scenarios import Scenario, SCENARIOS
 from ..app.params import default_params_file, node_specs
 from ..app.params_file import load_parameters
 from ..app.system import PLANT, system_nodes
@@ -58,30 +60,6 @@ class Case:
 #: The paper's four cases, in its order (section IV.B).
 PAPER_CASES = (Case('EKF-DFL', 'ekf', 'dfl'), Case('MHE-DFL', 'mhe', 'dfl'),
                Case('MHE-NMPC', 'mhe', 'nmpc'), Case('EKF-NMPC', 'ekf', 'nmpc'))
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """A named set of parameter overrides, ``{node name or '/**': {ROS name: value}}``."""
-
-    name: str
-    description: str
-    overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
-    duration: float = 140.0  # [s], as the independent reproduction
-
-
-_NO_OBSTACLE = {'obstacles.x': [], 'obstacles.y': [], 'obstacles.radius': [],
-                'obstacles.epsilon': []}
-
-SCENARIOS = {s.name: s for s in (
-    Scenario('paper', 'config/p3at.yaml as shipped'),
-    Scenario('paper_short_horizon',
-             "the paper's simulation settings: T_H = 1 s (N = 10 of 0.1 s) at dt = 0.1 s",
-             {'/**': {'dt': 0.1}, 'nmpc_controller': {'horizon_steps': 10, 'horizon_dt': 0.1}}),
-    Scenario('real_robot', "the paper's real-robot sample time: sensors and control at "
-             'dt = 0.25 s (the NMPC grid is 0.25 s already)', {'/**': {'dt': 0.25}}),
-    Scenario('free_space', 'config/p3at.yaml without the obstacle', {'/**': _NO_OBSTACLE}),
-)}
 
 
 def node_values(scenario: Scenario, paths: Sequence[str | os.PathLike[str]],

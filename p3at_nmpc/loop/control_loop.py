@@ -213,7 +213,9 @@ class ControlLoop:
     def tick(self, now: float) -> Tick:
         """Run one control step at ``now`` [s] (see the module text)."""
         now = float(now)
-        if self._last_tick is not None and now - self._last_tick > self.config.odom_timeout:
+        if self._last_tick is not None and now < self._last_tick:
+            self.history.clear()  # a clock that ran back (a simulated clock restarted)
+        elif self._last_tick is not None and now - self._last_tick > self.config.odom_timeout:
             self.clock.hold(self._last_tick + self.dt)  # the robot stood meanwhile
         self._last_tick = now
         timeout = self.config.odom_timeout
@@ -355,8 +357,8 @@ class ControlLoop:
         elif self.tracking.warning:
             warnings.append(self.tracking.describe())
         if self._intervention is not None:
-            warnings.append(self._intervention.describe(self.obstacles))
-        limit = getattr(self.controller.config, 'max_fallback_steps', None)
+            warnings.append(self._intervention.describe())
+        limit = getattr(getattr(self.controller, 'config', None), 'max_fallback_steps', None)
         if self._waiting:
             warnings.insert(0, f'{self._waiting}: commanding zero velocity')
         elif info is not None and info.status == 'invalid_input':

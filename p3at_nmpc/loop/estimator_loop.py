@@ -290,6 +290,7 @@ class EstimatorLoop:
             'measurements_used': stats.measurements_used,
             'messages_rejected': (self.messages_rejected + stats.measurements_dropped
                                   + stats.measurements_gated),
+            'messages_malformed': self.messages_rejected,
             'measurements_dropped': stats.measurements_dropped,
             'elements_skipped': stats.elements_skipped + self.points_skipped,
             'elements_gated': stats.elements_gated,

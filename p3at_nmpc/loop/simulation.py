@@ -177,7 +177,7 @@ class Simulation:
             self._sample(sample)
 
     def _sample(self, sample: Sample) -> None:
-        t = _ns(sample.t) / NS  # the stamp, as the estimates carry it
+        t = _seconds(_ns(sample.t))  # the stamp, as the estimates carry it
         self._close_sample(sample.clearance)
         self._open = t
         self.log.truth.add(t, sample.pose)
@@ -208,7 +208,7 @@ class Simulation:
         if self.estimator_loop is not None and estimates:
             self.log.updates.add(now, self.estimator_loop.update_time)
         for e in estimates:
-            t = e.stamp / NS
+            t = _seconds(e.stamp)
             self.log.estimates.add(t, (e.pose, e.covariance))
             self._send('odometry', now,
                        lambda arrived, pose=e.pose, stamp=t: self.loop.on_estimate(
@@ -235,7 +235,16 @@ class Simulation:
                        lambda now: self.estimator_loop.on_command(u, None, _ns(now)))
 
 
+#: The simulated clock's reading at the run's t = 0 [s]: a ROS stamp of 0 means "not set".
+EPOCH = 1000.0
+
+
 def _ns(t: float) -> int:
-    """Return simulated seconds as integer nanoseconds."""
-    return int(round(t * NS))
+    """Return simulated seconds as the integer-nanosecond stamp the estimator loop sees."""
+    return int(round((t + EPOCH) * NS))
+
+
+def _seconds(ns: int) -> float:
+    """Return a stamp of :func:`_ns` as simulated seconds."""
+    return (ns - int(EPOCH * NS)) / NS
 

@@ -16,10 +16,12 @@ probability ``drop``:
 - ``odometry``: the estimate to the controller;
 - ``cmd_vel``: the controller's tick to the plant (the solve and the transport).
 
-The defaults are medians and the spread above them measured here over Fast DDS on one host
-(two cores, ``p3at launch`` of MHE + NMPC at dt = 0.1 s; ``p3at_nmpc.benchmarks.transport``
-reads them off a bag: the recorder stores every message's DDS source timestamp beside its
-receive time).  The controller's timer phase is drawn per run from the seed (the nodes start
+The defaults were measured here over Fast DDS on one host (two cores shared with other work,
+1-minute load about 1; ``p3at launch`` of MHE + NMPC and EKF + DFL at dt = 0.1 s, 30 s each)
+by ``python -m p3at_nmpc.benchmarks.transport BAG`` (the recorder stores every message's DDS
+source timestamp beside its receive time): the 5th percentile as the delay, the mean above it
+as the jitter; the cmd_vel link between the NMPC's 2.0 + 1.9 ms and the DFL's 1.0 + 1.9 ms.
+An idle machine has less jitter, a loaded one more.  The controller's timer phase is drawn per run from the seed (the nodes start
 at no particular time), unless ``transport.controller_phase`` fixes it.
 """
 
@@ -43,21 +45,21 @@ class TransportConfig:
                           '(no delay, the controller ticks right after each sample)',
                           name='transport.enabled')
     sensors_delay: float = param(
-        0.0019, "sample to estimate: the estimator's update and the transport [s]",
+        0.0030, "sample to estimate: the estimator's update and the transport [s]",
         name='transport.sensors.delay', lo=0.0, hi=1.0)
     sensors_jitter: float = param(
-        0.0006, 'mean extra delay of the sensors link (exponential) [s]',
+        0.0022, 'mean extra delay of the sensors link (exponential) [s]',
         name='transport.sensors.jitter', lo=0.0, hi=1.0)
     odometry_delay: float = param(
-        0.0006, 'estimate to controller [s]', name='transport.odometry.delay', lo=0.0, hi=1.0)
+        0.0004, 'estimate to controller [s]', name='transport.odometry.delay', lo=0.0, hi=1.0)
     odometry_jitter: float = param(
-        0.0003, 'mean extra delay of the odometry link [s]', name='transport.odometry.jitter',
+        0.0017, 'mean extra delay of the odometry link [s]', name='transport.odometry.jitter',
         lo=0.0, hi=1.0)
     cmd_vel_delay: float = param(
-        0.0011, "controller tick to plant: the solve and the transport [s]",
+        0.0015, "controller tick to plant: the solve and the transport [s]",
         name='transport.cmd_vel.delay', lo=0.0, hi=1.0)
     cmd_vel_jitter: float = param(
-        0.0004, 'mean extra delay of the cmd_vel link [s]', name='transport.cmd_vel.jitter',
+        0.0019, 'mean extra delay of the cmd_vel link [s]', name='transport.cmd_vel.jitter',
         lo=0.0, hi=1.0)
     drop: float = param(0.0, 'probability that a link loses a message', name='transport.drop',
                         lo=0.0, hi=1.0)

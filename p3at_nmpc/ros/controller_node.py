@@ -35,7 +35,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from .conversions import (MessageError, odometry_msg, path_msg, pose_from_odometry,
                           stamp_to_seconds, twist_msg)
-from .node_base import ConfiguredNode, RosLog
+from .node_base import ConfiguredNode, level_byte, RosLog
 from ..app import roster
 from ..config import ConfigError, SharedConfig
 from ..loop.control_loop import ControlLoop, ControlLoopConfig
@@ -162,4 +162,4 @@ class ControllerNode(ConfiguredNode):
     def diagnostic_values(self) -> tuple[int, str, dict[str, Any]]:
         """Return the loop's status (computing it resets nothing)."""
         status: Status = self.loop.status()
-        return status.level, status.message, status.values
+        return level_byte(status.level), status.message, status.values

@@ -25,7 +25,7 @@ from sensor_msgs.msg import Imu, PointCloud2
 
 from .conversions import (command_from_twist, MessageError, odometry_msg, parse_heading,
                           parse_landmarks)
-from .node_base import ConfiguredNode, RosLog
+from .node_base import ConfiguredNode, level_byte, RosLog
 from ..app import roster
 from ..config import SharedConfig
 from ..loop.estimator_loop import Estimate, EstimatorLoop, EstimatorLoopConfig, NS
@@ -130,4 +130,4 @@ class EstimatorNode(ConfiguredNode):
     def diagnostic_values(self) -> tuple[int, str, dict[str, Any]]:
         """Return the loop's status."""
         status = self.loop.status()
-        return status.level, status.message, status.values
+        return level_byte(status.level), status.message, status.values

@@ -29,7 +29,8 @@ from rclpy.signals import SignalHandlerOptions
 from ..config import ConfigError, from_values, param_specs, ParamSpec, validate_value
 from ..loop.status import Status
 
-__all__ = ['ConfiguredNode', 'RosLog', 'run_node', 'OK', 'WARN', 'ERROR', 'STALE']
+__all__ = ['ConfiguredNode', 'RosLog', 'level_byte', 'run_node', 'OK', 'WARN', 'ERROR',
+           'STALE']
 
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
@@ -58,6 +59,11 @@ def _plain(value: Any) -> Any:
     if value is None or isinstance(value, (bool, int, float, str)):
         return value
     return tuple(value)
+
+
+def level_byte(level: int | bytes) -> bytes:
+    """Return a status level as ``DiagnosticStatus`` holds it (a byte), from a loop's int."""
+    return level if isinstance(level, bytes) else bytes([level])
 
 
 class RosLog:
@@ -141,7 +147,7 @@ class ConfiguredNode(Node):
 
     def publish_status(self, status: Status) -> None:
         """Publish ``status`` as this node's ``DiagnosticStatus`` on ``/diagnostics``."""
-        msg = DiagnosticStatus(level=status.level, name=self.get_name(),
+        msg = DiagnosticStatus(level=level_byte(status.level), name=self.get_name(),
                                message=status.message,
                                hardware_id=self.get_fully_qualified_name())
         msg.values = [KeyValue(key=k, value=_plain_text(v)) for k, v in status.values.items()]

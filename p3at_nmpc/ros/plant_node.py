@@ -30,7 +30,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from .conversions import (command_from_twist, heading_msg, landmarks_msg, MessageError,
                           ODOM_FRAME, odometry_msg)
-from .node_base import ConfiguredNode, RosLog, run_node
+from .node_base import ConfiguredNode, level_byte, RosLog, run_node
 from ..config import SharedConfig
 from ..loop.plant_loop import PlantLoop, Sample
 from ..obstacles import obstacles_from_config
@@ -152,7 +152,7 @@ class PlantNode(ConfiguredNode):
     def diagnostic_values(self) -> tuple[int, str, dict[str, Any]]:
         """Return the loop's status (docs/design.md, section 4 keys)."""
         status = self.loop.status()
-        return status.level, status.message, status.values
+        return level_byte(status.level), status.message, status.values
 
 
 def _time(seconds: float) -> Time:

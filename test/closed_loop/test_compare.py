@@ -1,9 +1,9 @@
 """
 The comparison of cases over seeds, run with stand-in estimators and controllers.
 
-``TrueState`` stands in for both estimators; ``Feedforward`` for DFL and a slower feedforward
-for NMPC, so that two controllers give two different true paths from the same noise.  The
-real four cases run in ``test_compare_cases.py``.
+The true state stands in for both estimators; ``Feedforward`` for DFL and a slower
+feed-forward for NMPC, so that two controllers give two different true paths from the same
+noise.  The real four cases run in ``test_compare_cases.py``.
 """
 
 import io
@@ -11,12 +11,13 @@ import json
 import math
 
 import numpy as np
-from p3at_nmpc.app.nodes import default_params_file
+from p3at_nmpc.app.params import default_params_file
 from p3at_nmpc.config import ConfigError, from_values, SharedConfig
 from p3at_nmpc.evaluation.compare import (Case, node_values, PAPER_CASES, run_comparison,
                                           Scenario, SCENARIOS, write_comparison)
 from p3at_nmpc.evaluation.metrics import ALL_COLUMNS
-from p3at_nmpc.loop.simulation import Feedforward, TrueState
+from p3at_nmpc.loop.simulation import Feedforward, Simulation
+from p3at_nmpc.plant import PlantConfig
 from p3at_nmpc.report.figures import FIGURES
 from p3at_nmpc.trajectory import make_trajectory
 import pytest
@@ -41,15 +42,17 @@ class SlowFeedforward(Feedforward):
         return 0.9 * u, info
 
 
-def standin_builder(case, shared, values):
+def standin_builder(case, values, duration):
     """Build stand-ins: the true state, and (slow) feedforward for nmpc."""
+    shared = from_values(SharedConfig, values['p3at_plant'])
     trajectory = make_trajectory(shared)
     controller = SlowFeedforward(trajectory) if case.controller == 'nmpc' else \
         Feedforward(trajectory)
-    return controller, TrueState
+    return Simulation(shared, controller, duration=duration,
+                      plant_config=from_values(PlantConfig, values['p3at_plant']))
 
 
-def failing_builder(case, shared, values):
+def failing_builder(case, values, duration):
     """Fail as a builder with a bad parameter would."""
     raise ValueError('no such controller')
 

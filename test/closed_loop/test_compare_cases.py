@@ -1,8 +1,9 @@
 """
 The paper's four cases with the real estimators and controllers, built by the factory.
 
-Two seeds of 60 s (two passes of the obstacle) per case, through :mod:`p3at_nmpc.app.factory`.
-The thresholds are the product's promises (``notes/paper-reference.md``): no case stalls or
+Two seeds of 60 s (two passes of the obstacle) per case, built as ``p3at launch`` would start
+them (:mod:`p3at_nmpc.app.system`).  The thresholds are the product's promises
+(``docs/background.md``): no case stalls or
 collides, localisation stays at millimetres with a consistent covariance, and the paper's two
 claims hold where they hold: NMPC follows the path better than DFL over a lap with the
 obstacle (at dt = 0.1 s, and in free space too at the real robot's dt = 0.25 s; in free space

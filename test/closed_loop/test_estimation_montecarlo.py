@@ -7,8 +7,8 @@ robot and an actuator fault (``docs/reliability.md``, O1 and O3).
 The scenario is the paper's as ``SharedConfig`` reads it (``notes/paper-reference.md``): the
 circle of radius 2 m at 0.5 m/s, landmarks at (+-4, +-4), Table I noise, the robot starting
 0.3 m / 0.2 rad off the prior.  The robot is driven by the reference's (vr, wr) open loop
-(``Simulation.feedforward``), so that every estimator of a seed sees the same wheels and
-sensors (common random numbers) and no controller enters the comparison.  The plant
+(``Feedforward``), so that every estimator of a seed sees the same wheels and sensors (common
+random numbers) and no controller enters the comparison.  The plant
 integrates once per sample (``rate`` 10 Hz): its noise is held over the sample whatever the
 rate, and one RK4 step of a constant-control arc is exact to 1e-9 m.
 """
@@ -25,7 +25,8 @@ from p3at_nmpc.estimation.consistency import LOCKOUT_SAMPLES
 from p3at_nmpc.estimation.ekf import Ekf
 from p3at_nmpc.estimation.mhe import ACTUATOR_FAULT, Mhe
 from p3at_nmpc.interfaces import Measurement
-from p3at_nmpc.loop.simulation import SimResult, Simulation
+from p3at_nmpc.loop.control_loop import ControlLoopConfig
+from p3at_nmpc.loop.simulation import Feedforward, SimResult, Simulation
 from p3at_nmpc.model import wrap_angle
 from p3at_nmpc.plant import Plant, PlantConfig
 from p3at_nmpc.trajectory import make_trajectory
@@ -39,13 +40,16 @@ EKF_RUNS = 50
 MHE_RUNS = 20
 PLANT = PlantConfig(rate=10.0)
 ESTIMATORS = {'ekf': Ekf, 'mhe': Mhe}
+#: The loop round the feed-forward: no tracking stop (a fault must not stop the wheels).
+OPEN_LOOP = ControlLoopConfig(tracking_error_stop=0.0)
 
 
 def _run(name: str, seed: int, duration: float = DURATION, on_step=None,
          wrap=lambda estimator: estimator) -> SimResult:
     shared = SharedConfig(seed=seed)
-    sim = Simulation.feedforward(shared, estimator=lambda plant: wrap(ESTIMATORS[name](shared)),
-                                 duration=duration, plant_config=PLANT)
+    sim = Simulation(shared, Feedforward(make_trajectory(shared)),
+                     wrap(ESTIMATORS[name](shared)), duration=duration, plant_config=PLANT,
+                     loop_config=OPEN_LOOP)
     result = sim.run(on_step)
     stats = getattr(sim.estimator, 'stats', None)  # a proxy has none
     result.reinitialisations = stats.reinitialisations if stats else 0
@@ -111,7 +115,8 @@ def _hide_landmarks(start: float, stop: float):
 @pytest.mark.parametrize('name', ESTIMATORS)
 def test_the_estimate_recovers_within_2_s_of_a_2_s_landmark_outage(name):
     result = _run(name, seed=3, duration=20.0, on_step=_hide_landmarks(10.0, 12.0))
-    t, err = result.t, np.hypot(*result.localisation_error()[:, :2].T)
+    t = result.t + result.start  # the simulation's clock, which the outage is set on
+    err = np.hypot(*result.localisation_error()[:, :2].T)
     var = result.P[:, 0, 0] + result.P[:, 1, 1]
     before, end = np.flatnonzero(t < 10.0)[-1], np.flatnonzero(t < 12.0)[-1]
     assert var[end] > 20 * var[before]
@@ -137,6 +142,9 @@ class _Garbage:
     def __init__(self, estimator) -> None:
         self.estimator = estimator
 
+    def __getattr__(self, name: str):
+        return getattr(self.estimator, name)  # stats, localised, warning, ... of the real one
+
     def predict(self, u_cmd, dt) -> None:
         self.estimator.predict(u_cmd, dt)
 
@@ -160,8 +168,8 @@ def test_nan_empty_and_malformed_measurements_change_nothing(name):
     assert np.all(np.isfinite(dirty.x_hat)) and np.all(np.isfinite(dirty.P))
     assert np.array_equal(dirty.x_hat, clean.x_hat)
     assert np.array_equal(dirty.P, clean.P)
-    stats = proxies[0].estimator.stats
-    assert stats.elements_skipped == len(clean.t) * 2 * (1 + 8 + 4)
+    stats = proxies[0].estimator.stats  # every sample fused came with 2 x 13 bad elements
+    assert stats.elements_skipped == stats.measurements_used * 2 * (1 + 8 + 4)
 
 
 # --- a restarted estimator, the gate, a kidnapped robot (O1) ----------------------------------
@@ -331,7 +339,9 @@ def test_under_an_actuator_fault_the_mhe_stays_consistent_and_says_so(fault, sca
     """Real v = 0.2 x (or 0 x) the command: no confidently wrong estimate, and a WARN."""
     ekf, _ = _actuator_fault('ekf', seed, scale)
     mhe, warnings = _actuator_fault('mhe', seed, scale)
-    t = mhe.t
+    t = mhe.t + mhe.start  # the simulation's clock, which the fault is set on
+    first = int(round(mhe.start / 0.1))
+    warnings = warnings[first:first + len(t)]  # one per sample, as the rows
     err_ekf, err_mhe = (np.hypot(*r.localisation_error()[:, :2].T) for r in (ekf, mhe))
     during = (t >= 10.0) & (t < 20.0)
     settled = (t >= 11.0) & (t < 20.0)

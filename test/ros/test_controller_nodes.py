@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -11,13 +10,11 @@ from nav_msgs.msg import Odometry, Path as PathMsg
 import numpy as np
 from p3at_nmpc.app.launcher import NodeGroup, NodeSpec
 from p3at_nmpc.app.params_file import load_parameters
-from p3at_nmpc.config import ConfigError, from_values, SharedConfig
+from p3at_nmpc.config import from_values, SharedConfig
 from p3at_nmpc.control.nmpc import NmpcConfig, NmpcController
-from p3at_nmpc.loop.supervision import TrackingMonitor, TrajectoryClock
 from p3at_nmpc.ros.conversions import odometry_msg, pose_from_odometry, stamp_to_seconds
 import pytest
 import rclpy
-from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -191,57 +188,37 @@ def inprocess():
     harness.close()
 
 
-def test_injected_failure_shows_in_the_diagnostics(inprocess):
+def test_an_error_goes_out_at_once_and_the_figures_last_until_the_publication(inprocess):
+    # The loop's logic is tested in test_control_loop; here: that the node publishes what it
+    # returns.  An obstacle appears on the estimate: ERROR at the next step, published then
+    # (not up to a second later), and kept until the periodic publication.
     h = inprocess
     node = h.node
-    assert h.spin_until(lambda: node._info is not None and node._info.status == 'ok', 20.0)
-    assert node.diagnostic_values()[:2] == (DiagnosticStatus.OK, 'tracking')
+    assert h.spin_until(lambda: node.loop.info is not None and
+                        node.loop.info.status == 'ok', 20.0)
     node.timer.cancel()  # from here on the test runs the control steps itself
-    node.controller.inject_failure(3)
-    for k in (1, 2):
-        node._on_timer()
-        level, message, values = node.diagnostic_values()
-        assert level == DiagnosticStatus.WARN and 'shifted previous plan' in message
-        assert values['status'] == 'nonfinite' and values['fallback_steps'] == k
-    node._on_timer()  # the third failure: beyond max_fallback_steps = 2
-    level, message, values = node.diagnostic_values()
-    assert level == DiagnosticStatus.ERROR and 'stopped' in message
-    commands = h.probe.messages['cmd_vel']
-    h.spin_until(lambda: False, 0.5)  # deliver what was published (nothing comes after)
-    assert commands[-2].linear.x > 0.0  # the shifted plan ...
-    assert commands[-1].linear.x == 0.0 and commands[-1].angular.z == 0.0  # ... then zero
-    node.publish_diagnostics()
-
-    def published() -> dict[str, str]:
-        status = latest_status(h.probe, 'nmpc_controller')
-        return {kv.key: kv.value for kv in status.values} if status else {}
-
-    assert h.spin_until(lambda: published().get('fallback_steps') == '3', 5.0)
-    assert published()['status'] == 'nonfinite'
-    assert latest_status(h.probe, 'nmpc_controller').level == DiagnosticStatus.ERROR
-    node._on_timer()  # it recovers
-    assert node.diagnostic_values()[0] == DiagnosticStatus.OK
+    h.probe.messages['/diagnostics'].clear()
+    x, y = h.pose[:2]
+    here = [Parameter('obstacles.x', value=[float(x)]), Parameter('obstacles.y', value=[float(y)]),
+            Parameter('obstacles.radius', value=[0.8])]
+    assert node.set_parameters_atomically(here).successful
+    node._on_timer()
+    assert h.spin_until(lambda: (latest_status(h.probe, 'nmpc_controller') or
+                                 DiagnosticStatus()).level == DiagnosticStatus.ERROR, 2.0)
+    status = latest_status(h.probe, 'nmpc_controller')
+    assert 'inside an obstacle' in status.message
+    values = {kv.key: kv.value for kv in status.values}
+    assert float(values['estimate_clearance_m']) == pytest.approx(-0.8, abs=1e-3)
+    assert set(KEYS) <= set(values)
 
 
-def test_stale_odometry_stops_the_robot(inprocess):
-    h = inprocess
-    node = h.node
-    assert h.spin_until(lambda: node._info is not None, 20.0)
-    h.publishing = False
-    h.probe.messages['cmd_vel'].clear()
-    assert h.spin_until(lambda: 'old' in node.diagnostic_values()[1], 3.0)
-    h.probe.messages['cmd_vel'].clear()
-    assert h.spin_until(lambda: len(h.probe.messages['cmd_vel']) >= 2, 3.0)
-    assert all(m.linear.x == 0.0 and m.angular.z == 0.0 for m in h.probe.messages['cmd_vel'])
-    assert node.diagnostic_values()[0] == DiagnosticStatus.WARN
-
-
-def test_obstacles_change_at_run_time(inprocess):
+def test_obstacles_and_loop_parameters_change_at_run_time(inprocess):
     node = inprocess.node
     two = [Parameter('obstacles.x', value=[1.0, 3.0]), Parameter('obstacles.y', value=[0.0, 0.0]),
            Parameter('obstacles.radius', value=[0.2, 0.4])]
     assert node.set_parameters_atomically(two).successful
     assert [o.x for o in node.controller.obstacles] == [1.0, 3.0]
+    assert [o.x for o in node.loop.safety.obstacles] == [1.0, 3.0]  # the check avoids them
     five = [Parameter('obstacles.x', value=[0.0] * 5), Parameter('obstacles.y', value=[0.0] * 5),
             Parameter('obstacles.radius', value=[0.1] * 5)]
     result = node.set_parameters_atomically(five)
@@ -250,192 +227,17 @@ def test_obstacles_change_at_run_time(inprocess):
     assert not node.set_parameters([Parameter('horizon_steps', value=30)])[0].successful
     assert node.set_parameters([Parameter('commit_margin', value=0.1)])[0].successful
     assert node.controller.config.commit_margin == 0.1
+    assert node.set_parameters([Parameter('safety.lookahead', value=0.6)])[0].successful
+    assert node.loop.safety.lookahead == 0.6
 
 
-def test_the_trajectory_clock_stands_still_while_held():
-    clock = TrajectoryClock()
-    assert not clock.started and clock.time(5.0) == 0.0
-    clock.hold(1.0)  # nothing to hold before the start
-    clock.start(2.0)
-    assert clock.run(2.5) == pytest.approx(0.5)
-    clock.hold(3.0)
-    clock.hold(3.5)  # held already: from 3.0
-    assert clock.holding and clock.time(10.0) == pytest.approx(1.0)
-    assert clock.run(10.0) == pytest.approx(1.0)  # resumes where it stopped
-    assert not clock.holding and clock.time(10.5) == pytest.approx(1.5)
-    assert clock.held == pytest.approx(7.0)
-
-
-def test_the_tracking_monitor_warns_then_stops_then_lets_go():
-    monitor = TrackingMonitor(NmpcConfig(tracking_error_warn=0.5, tracking_error_stop=1.0,
-                                         tracking_error_time=3.0))
-    for k in range(31):  # 0.8 m for 3 s: a warning, no stop
-        monitor.update(0.8, 0.1 * k)
-        assert monitor.warning == (k >= 30) and not monitor.stopped
-    monitor.update(0.4, 3.2)  # below: the timer starts again
-    assert not monitor.warning
-    for k in range(31):
-        monitor.update(1.2, 4.0 + 0.1 * k)
-    assert monitor.stopped and monitor.warning and 'stopped' in monitor.describe()
-    monitor.update(0.7, 8.0)  # below the stop bound, above the warning bound: still stopped
-    assert monitor.stopped
-    monitor.update(0.45, 8.1)  # below the warning bound: it lets go
-    assert not monitor.stopped and monitor.describe() == ''
-    monitor.config = NmpcConfig(tracking_error_stop=0.0)  # off
-    for k in range(40):
-        monitor.update(5.0, 9.0 + 0.1 * k)
-    assert not monitor.stopped and monitor.warning
-
-
-def test_the_stop_bound_below_the_warning_bound_is_refused():
-    with pytest.raises(ConfigError, match='tracking_error_stop'):
-        NmpcConfig(tracking_error_warn=1.0, tracking_error_stop=0.5)
-    NmpcConfig(tracking_error_warn=1.0, tracking_error_stop=0.0)  # off: fine
-
-
-@pytest.fixture(params=['nmpc', 'dfl'])
-def either_node(request):
-    if not rclpy.ok():
-        rclpy.init()
-    from p3at_nmpc.ros.dfl_node import DflNode
-    from p3at_nmpc.ros.nmpc_node import NmpcNode
-    harness = InProcess(NmpcNode if request.param == 'nmpc' else DflNode)
-    yield harness
-    harness.close()
-
-
-def test_the_trajectory_clock_stands_still_while_odometry_is_stale(either_node):
-    # No odometry for 1.5 s: the robot is stopped, and the reference must wait for it, not
-    # run 0.75 m on (it would then sprint to catch up).
-    h = either_node
+def test_stale_odometry_makes_the_node_publish_zero_and_warn(inprocess):
+    h = inprocess
     node = h.node
-    assert h.spin_until(lambda: node._info is not None and node.loop.clock.time(
-        node._elapsed(node.get_clock().now())) > 1.0, 20.0)
+    assert h.spin_until(lambda: node.loop.info is not None, 20.0)
     h.publishing = False
-    stale = time.monotonic()
     assert h.spin_until(lambda: 'old' in node.diagnostic_values()[1], 3.0)
-    frozen = node.loop.clock.time(node._elapsed(node.get_clock().now()))
-    before = len(h.probe.messages['reference/current'])
-    h.spin_until(lambda: time.monotonic() > stale + 1.5, 3.0)
-    assert node.loop.clock.holding
-    assert node.loop.clock.time(node._elapsed(node.get_clock().now())) == frozen
-    last = pose_from_odometry(h.probe.messages['reference/current'][-1])[0]
-    assert len(h.probe.messages['reference/current']) == before  # nothing while stopped
-    h.publishing = True
-    assert h.spin_until(lambda: len(h.probe.messages['reference/current']) > before, 3.0)
-    resumed = pose_from_odometry(h.probe.messages['reference/current'][before])[0]
-    # It resumes where it stopped: the reference moved at most one control period further.
-    assert np.hypot(*(resumed[:2] - last[:2])) < 0.5 * 0.15
-    assert node.loop.clock.held > 1.0
-    assert node.diagnostic_values()[0] == DiagnosticStatus.OK
-
-
-def test_an_obstacle_on_the_estimate_is_an_error_until_the_next_publication(inprocess):
-    h = inprocess
-    node = h.node
-    assert h.spin_until(lambda: node._info is not None and node._info.status == 'ok', 20.0)
-    node.timer.cancel()  # from here on the test runs the control steps itself
-    x, y = h.pose[:2]
-    here = [Parameter('obstacles.x', value=[float(x)]), Parameter('obstacles.y', value=[float(y)]),
-            Parameter('obstacles.radius', value=[0.8])]
-    assert node.set_parameters_atomically(here).successful
-    node._on_timer()
-    level, message, values = node.diagnostic_values()
-    assert level == DiagnosticStatus.ERROR and 'inside an obstacle' in message, message
-    assert values['estimate_clearance_m'] == pytest.approx(-0.8, abs=1e-3)
-    assert values['max_slack'] > 0.5 and values['status'] == 'ok'
-    away = [Parameter('obstacles.x', value=[10.0]), Parameter('obstacles.y', value=[10.0]),
-            Parameter('obstacles.radius', value=[0.3])]
-    assert node.set_parameters_atomically(away).successful
-    node._on_timer()  # one good step does not hide the bad one before the publication ...
-    level, message, values = node.diagnostic_values()
-    assert level == DiagnosticStatus.ERROR and values['estimate_clearance_m'] < 0.0
-    assert values['max_slack'] > 0.5
-    node.publish_diagnostics()  # ... which starts the figures afresh
-    assert h.spin_until(lambda: (latest_status(h.probe, 'nmpc_controller') or
-                                 DiagnosticStatus()).level == DiagnosticStatus.ERROR, 5.0)
-    node._on_timer()
-    level, message, values = node.diagnostic_values()
-    assert level == DiagnosticStatus.OK and values['max_slack'] == 0.0
-    assert values['estimate_clearance_m'] > 10.0
-
-
-def test_boxed_in_the_node_stops_and_reports_an_error(inprocess):
-    h = inprocess
-    node = h.node
-    assert h.spin_until(lambda: node._info is not None and node._info.status == 'ok', 20.0)
-    node.timer.cancel()
-    x, y, theta = h.pose
-    angles = theta + np.arange(4) * np.pi / 2
-    ring = [Parameter('obstacles.x', value=(x + np.cos(angles)).tolist()),
-            Parameter('obstacles.y', value=(y + np.sin(angles)).tolist()),
-            Parameter('obstacles.radius', value=[0.8] * 4)]
-    assert node.set_parameters_atomically(ring).successful
-    h.spin_until(lambda: False, 0.3)  # deliver the commands published before
     h.probe.messages['cmd_vel'].clear()
-    for _ in range(3):
-        node._on_timer()
-    level, message, values = node.diagnostic_values()
-    assert level == DiagnosticStatus.ERROR and 'avoidance infeasible: stopped' in message
-    assert values['status'] == 'infeasible' and values['infeasible_steps'] == 3
-    assert values['estimate_clearance_m'] == pytest.approx(0.2, abs=1e-6)
-    assert node.loop.clock.holding
-    assert h.spin_until(lambda: len(h.probe.messages['cmd_vel']) >= 3, 3.0)
+    assert h.spin_until(lambda: len(h.probe.messages['cmd_vel']) >= 2, 3.0)
     assert all(m.linear.x == 0.0 and m.angular.z == 0.0 for m in h.probe.messages['cmd_vel'])
-
-
-def test_a_lasting_tracking_error_warns_then_stops(tmp_path):
-    # The harness holds the pose still while the reference runs away from it: the error
-    # grows at about 0.5 m/s from 0.3 m (bounds and time made small to keep the test short).
-    if not rclpy.ok():
-        rclpy.init()
-    h = InProcess(tracking_error_warn=0.4, tracking_error_stop=0.8, tracking_error_time=0.5)
-    try:
-        node = h.node
-
-        def level() -> tuple[int, str]:
-            return node.diagnostic_values()[:2]
-
-        assert h.spin_until(lambda: 'above tracking_error_warn' in level()[1], 20.0)
-        assert level()[0] == DiagnosticStatus.WARN
-        assert h.spin_until(lambda: level()[0] == DiagnosticStatus.ERROR, 5.0)
-        assert 'stopped' in level()[1]
-        error = node.diagnostic_values()[2]['tracking_error_m']
-        assert 0.8 < error < 1.2
-        h.probe.messages['cmd_vel'].clear()
-        h.spin_until(lambda: len(h.probe.messages['cmd_vel']) >= 5, 3.0)
-        assert all(m.linear.x == 0.0 and m.angular.z == 0.0 for m in h.probe.messages['cmd_vel'])
-        assert node.diagnostic_values()[2]['tracking_error_m'] == pytest.approx(error, abs=1e-3)
-        # The operator lets it drive on.
-        assert node.set_parameters([Parameter('tracking_error_stop', value=0.0)])[0].successful
-        h.probe.messages['cmd_vel'].clear()
-        assert h.spin_until(lambda: any(m.linear.x > 0.0 for m in h.probe.messages['cmd_vel']),
-                            3.0)
-        assert level()[0] == DiagnosticStatus.WARN
-    finally:
-        h.close()
-
-
-def test_the_estimate_is_predicted_to_the_control_tick(inprocess):
-    # An estimate stamped 80 ms before the tick is carried along its heading by what the
-    # node commanded since (about v * 0.08 s); with the compensation off it is used as is.
-    h = inprocess
-    node = h.node
-    assert node.set_parameters([Parameter('latency_compensation', value=True)])[0].successful
-    assert h.spin_until(lambda: node._info is not None and node._info.status == 'ok', 20.0)
-    h.publishing = False
-    node.timer.cancel()
-    for _ in range(6):  # commands over the last 0.12 s
-        node._on_timer()
-        time.sleep(0.02)
-    v = float(node._history._commands[-1][0])
-    assert v > 0.2  # the robot is meant to move: the test exercises the prediction
-    stamp = node.get_clock().now() - Duration(seconds=0.08)
-    h.odom.publish(odometry_msg(stamp.to_msg(), h.pose, np.eye(3)))
-    assert h.spin_until(lambda: abs(node._pose_stamp - stamp.nanoseconds * 1e-9) < 1e-6, 2.0)
-    node._on_timer()
-    ahead = (node._at_tick - h.pose)[:2] @ [np.cos(h.pose[2]), np.sin(h.pose[2])]
-    assert 0.6 * v * 0.08 < ahead < 1.6 * v * 0.08 + 0.005, (ahead, v)
-    assert node.set_parameters([Parameter('latency_compensation', value=False)])[0].successful
-    node._on_timer()
-    np.testing.assert_array_equal(node._at_tick, h.pose)
+    assert node.diagnostic_values()[0] == DiagnosticStatus.WARN

@@ -128,7 +128,8 @@ def test_malformed_clouds_are_rejected_counted_and_the_diagnostics_filled(run, n
     for key in ('update_time_ms', 'update_time_ms_max', 'measurements_used',
                 'messages_rejected'):
         float(values[key])  # present, a plain decimal
-    assert int(values['messages_rejected']) == 3
+    assert int(values['messages_malformed']) == 3  # the three clouds ...
+    assert int(values['messages_rejected']) >= 3  # ... and any sample too late or gated
     assert int(values['measurements_used']) > DRIVE / 0.1
     assert 0.0 < float(values['update_time_ms']) <= float(values['update_time_ms_max'])
 

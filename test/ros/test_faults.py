@@ -29,10 +29,12 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry, Path as PathMsg
 import numpy as np
+from p3at_nmpc.app import roster
 from p3at_nmpc.app.launcher import NodeGroup, NodeProcess, NodeSpec
 from p3at_nmpc.app.params_file import load_parameters
 from p3at_nmpc.config import from_values, SharedConfig
 from p3at_nmpc.control.nmpc import NmpcConfig, NmpcController
+from p3at_nmpc.loop.control_loop import ControlLoopConfig
 from p3at_nmpc.plant import PlantConfig
 from p3at_nmpc.ros.conversions import pose_from_odometry, stamp_to_seconds
 import pytest
@@ -41,15 +43,12 @@ from support.rosprobe import nonfinite, Probe
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-NODE_NAMES = {'plant_node': 'p3at_plant', 'ekf_node': 'ekf_estimator',
-              'mhe_node': 'mhe_estimator', 'nmpc_node': 'nmpc_controller',
-              'dfl_node': 'dfl_controller'}
 #: The shipped obstacle lies on the circle; these tests place their own.
 AWAY = {'obstacles.x': [10.0], 'obstacles.y': [10.0], 'obstacles.radius': [0.3]}
 NO_NOISE = {'noise.alpha': [0.0, 0.0, 0.0, 0.0]}
 
 _PLANT = from_values(PlantConfig, load_parameters([CONFIG], 'p3at_plant'))
-_NMPC = from_values(NmpcConfig, load_parameters([CONFIG], 'nmpc_controller'))
+_NMPC = from_values(ControlLoopConfig, load_parameters([CONFIG], 'nmpc_controller'))
 _SHARED = from_values(SharedConfig, load_parameters([CONFIG], 'p3at_plant'))
 DT = _SHARED.dt
 CMD_VEL_TIMEOUT = _PLANT.cmd_vel_timeout  # the plant's watchdog [s]
@@ -100,7 +99,7 @@ class Loop:
 
     def name(self, role: str) -> str:
         """Return the ROS node name of ``role``."""
-        return NODE_NAMES[self.specs[role].executable]
+        return roster.entry(self.specs[role].executable).node
 
     def logs(self) -> str:
         """Return every node's output so far."""
@@ -420,7 +419,8 @@ def test_actuator_fault_mhe_nmpc_keep_tracking_or_stop_and_say_which(loop, fault
     tracking = errors[late].max() < 0.35 and errors[times > last - 1.0].mean() <= (
         errors[late & (times < last - 2.0)].mean() + 0.05)
     t, _, twist = sim.truth()
-    stopped = np.all(np.abs(twist[t > t[-1] - 2.0, 0]) < 0.02)
+    still = (np.abs(twist[:, 0]) < 0.02) & (t > faulty)
+    stopped = _longest_run(t, still) >= 2.0
     _, localisation, sigmas = sim.localisation_errors()
     status = sim.statuses('controller', faulty)[-1]
     estimator = sim.probe.diagnostic_values(sim.name('estimator'))
@@ -436,18 +436,31 @@ def test_actuator_fault_mhe_nmpc_keep_tracking_or_stop_and_say_which(loop, fault
                f'level {ord(status.level)} {status.message!r}')
     if stopped and not tracking:
         summary += (f'; stopped {stop_time(t, sim.truth()[1], twist, faulty) - faulty:.1f} s '
-                    f'and ERROR {first_error(sim, "controller", faulty):.1f} s after the fault')
+                    f'and ERROR {first_error(sim, "controller", faulty):.1f} s after the fault, '
+                    f'stood {_longest_run(t, still):.1f} s, then resumed')
     print('\n' + summary)
     sim.assert_healthy()
     assert plant['collisions'] == '0', summary
     if tracking:  # keeps tracking, and says so
         assert status.level == DiagnosticStatus.OK, summary
-    else:  # or stops safely, and says so
-        assert stopped and status.level == DiagnosticStatus.ERROR, 'neither tracking nor ' \
-            'stopped and saying so: ' + summary
+    else:  # or stops safely, says so, and resumes by itself after the hold
+        errors = [st for st in sim.statuses('controller', faulty)
+                  if st.level == DiagnosticStatus.ERROR and 'stopped' in st.message]
+        controller = sim.probe.diagnostic_values(sim.name('controller'))
+        assert stopped and errors and int(controller['tracking_stops']) >= 1, \
+            'neither tracking nor stopped and saying so: ' + summary
     assert localisation.max() < LOCALISATION_BOUND, summary  # the MHE knows where it is
     if fault == 'failing':  # and it tells that the drive does not do what it is told
         assert actuator_warnings, summary
+
+
+def _longest_run(t: np.ndarray, mask: np.ndarray) -> float:
+    """Return the longest time [s] over which ``mask`` holds sample after sample."""
+    longest = current = 0.0
+    for held, step in zip(mask[:-1], np.diff(t)):
+        current = current + step if held else 0.0
+        longest = max(longest, current)
+    return longest
 
 
 def test_obstacle_on_the_robot_no_nan_the_slack_absorbs_it_and_an_error_is_reported(loop):

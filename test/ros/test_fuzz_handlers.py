@@ -121,7 +121,7 @@ class PlantStep:
 
 def plant_counters(node: PlantNode) -> dict[str, int]:
     """Return the plant's counters."""
-    return {'cmd_vel_rejected': node.cmd_vel_rejected, 'watchdog_stops': node.watchdog_stops,
+    return {'cmd_vel_rejected': node.loop.cmd_vel_rejected, 'watchdog_stops': node.loop.watchdog_stops,
             'collisions': node.plant.collisions}
 
 
@@ -136,17 +136,17 @@ def test_plant_cmd_vel(budget, plant):
         twist = msg.twist if isinstance(msg, TwistStamped) else msg
         bad = not (math.isfinite(twist.linear.x) and math.isfinite(twist.angular.z))
         INPUTS['p3at_plant.cmd_vel (rejected)'] += bad
-        h.check(node.cmd_vel_rejected == before['cmd_vel_rejected'] + bad,
+        h.check(node.loop.cmd_vel_rejected == before['cmd_vel_rejected'] + bad,
                 lambda: (f'cmd_vel_rejected {before["cmd_vel_rejected"]} -> '
-                         f'{node.cmd_vel_rejected} for a {"bad" if bad else "good"} command'))
+                         f'{node.loop.cmd_vel_rejected} for a {"bad" if bad else "good"} command'))
         expected = [0.0, 0.0] if bad else [twist.linear.x, twist.angular.z]
-        h.check(np.array_equal(node.command, expected),
-                lambda: f'held command {node.command}, expected {expected}')
+        h.check(np.array_equal(node.loop.command, expected),
+                lambda: f'held command {node.loop.command}, expected {expected}')
         h.advance(0.01)
         h.call('p3at_plant._tick', node._tick)
-        h.check(np.all(np.isfinite(node.command)), lambda: f'held command {node.command}')
+        h.check(np.all(np.isfinite(node.loop.command)), lambda: f'held command {node.loop.command}')
         shared = node.config('shared')
-        u = node.plant.clip(node.command)
+        u = node.plant.clip(node.loop.command)
         h.check(shared.v_min <= u[0] <= shared.v_max and abs(u[1]) <= shared.w_max,
                 lambda: f'clipped command {u} outside the bounds')
         p = node.plant
@@ -208,7 +208,7 @@ def estimator_steps(handler: str) -> st.SearchStrategy[EstimatorStep]:
 def estimator_counters(node: Any) -> dict[str, int]:
     """Return the estimator node's counters."""
     stats = node.estimator.stats
-    return {'messages_rejected': node.messages_rejected, 'points_skipped': node.points_skipped,
+    return {'messages_rejected': node.loop.messages_rejected, 'points_skipped': node.loop.points_skipped,
             'measurements_used': stats.measurements_used,
             'elements_skipped': stats.elements_skipped,
             'measurements_dropped': stats.measurements_dropped}
@@ -223,9 +223,9 @@ def estimator_body(h: Harness, handler: str) -> Callable[[EstimatorStep], None]:
         callbacks = {'cmd_vel': node._on_cmd_vel, 'sensors/heading': node._on_heading,
                      'sensors/landmarks': node._on_landmarks}
         before = estimator_counters(node)
-        rejected = node.messages_rejected
+        rejected = node.loop.messages_rejected
         h.deliver(key, callbacks[handler], msg)
-        INPUTS[f'{key} (rejected)'] += node.messages_rejected > rejected
+        INPUTS[f'{key} (rejected)'] += node.loop.messages_rejected > rejected
         if step.partner:
             rng = np.random.default_rng(step.seed)
             if handler != 'sensors/heading':
@@ -353,7 +353,7 @@ def controller_body(h: Harness, outputs: Outputs) -> Callable[[ControllerStep], 
         one(node, variant(step.msg, step.seed), 0.0)
 
     def one(node: Any, msg: Odometry, age: float) -> None:
-        rejected = node._odom_rejected
+        rejected = node.loop.estimates_rejected
         h.deliver(f'{name}.odometry/filtered', node._on_odometry, msg)
         try:
             pose_from_odometry(msg)
@@ -361,17 +361,17 @@ def controller_body(h: Harness, outputs: Outputs) -> Callable[[ControllerStep], 
         except MessageError:
             bad = True
         INPUTS[f'{name}.odometry/filtered (rejected)'] += bad
-        h.check(node._odom_rejected == rejected + bad,
-                lambda: (f'odometry_rejected {rejected} -> {node._odom_rejected} for a '
+        h.check(node.loop.estimates_rejected == rejected + bad,
+                lambda: (f'odometry_rejected {rejected} -> {node.loop.estimates_rejected} for a '
                          f'{"bad" if bad else "good"} message'))
         h.advance(age)
         counts = {t: len(m) for t, m in outputs.messages.items()}
         INPUTS[f'{name}.control_timer'] += 1
         h.call(f'{name}._on_timer', node._on_timer)
         expected = {'cmd_vel': counts['cmd_vel'] + 1}
-        if not node._waiting:
+        if not node.loop._waiting:
             expected['reference/current'] = counts['reference/current'] + 1
-            if node._predicted_pub is not None and len(node._info.predicted):
+            if node._predicted_pub is not None and len(node.loop.info.predicted):
                 expected['controller/predicted_path'] = \
                     counts['controller/predicted_path'] + 1
         h.check(outputs.wait(expected), lambda: f'the tick published {expected} - {counts}?')
@@ -380,7 +380,7 @@ def controller_body(h: Harness, outputs: Outputs) -> Callable[[ControllerStep], 
         shared = node.config('shared')
         h.check(math.isfinite(v) and math.isfinite(w), lambda: (
             f'cmd_vel not finite: v {v}, w {w} '
-            f'({node._info.status if node._info else "no step yet"})'))
+            f'({node.loop.info.status if node.loop.info else "no step yet"})'))
         h.check((v == 0.0 and w == 0.0) or
                 (shared.v_min <= v <= shared.v_max and abs(w) <= shared.w_max),
                 lambda: f'cmd_vel outside the bounds: v {v}, w {w}')
@@ -662,7 +662,7 @@ def test_a_sample_stamped_far_ahead_does_not_freeze_the_estimator(node_class):
         start = T0 / NS
         for t in (start, start + 1e6):
             _sample_at_prior(h, t)
-        assert node.messages_rejected == 2  # the heading and the landmarks stamped ahead
+        assert node.loop.messages_rejected == 2  # the heading and the landmarks stamped ahead
         used = node.estimator.stats.measurements_used
         for k in range(1, 4):
             h.advance(1.0)  # the node's clock runs on with the samples

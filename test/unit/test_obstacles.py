@@ -2,9 +2,11 @@
 
 from hypothesis import given, settings
 from hypothesis import strategies as st
+import casadi as ca
 import numpy as np
 from p3at_nmpc.config import SharedConfig
-from p3at_nmpc.obstacles import clearance, constraint_19, Obstacle, obstacles_from_config
+from p3at_nmpc.obstacles import (clearance, constraint_19, Obstacle, obstacles_from_config,
+                                 penetration)
 import pytest
 
 
@@ -46,6 +48,12 @@ def test_clearance_keeps_the_leading_shape():
     np.testing.assert_allclose(result, [[2.0, 4.0], [3.0, -1.0]])
 
 
+def _c19(point, obstacle):
+    """(19) of a point and an obstacle, through the one function."""
+    return constraint_19(point[0] - obstacle.x, point[1] - obstacle.y,
+                         obstacle.inflated_radius)
+
+
 @settings(deadline=None)
 @given(st.floats(-10, 10), st.floats(-10, 10), st.floats(0.01, 5.0), st.floats(0.0, 2.0),
        st.floats(-np.pi, np.pi), st.floats(0.0, 20.0))
@@ -53,24 +61,31 @@ def test_constraint_19_is_zero_on_the_inflated_circle_and_grows_outward(x, y, r,
     obstacle = Obstacle(x, y, r, eps)
     direction = np.array([np.cos(a), np.sin(a)])
     on_boundary = obstacle.center + obstacle.inflated_radius * direction
-    assert constraint_19(on_boundary, obstacle) == pytest.approx(0.0, abs=1e-9)
+    assert _c19(on_boundary, obstacle) == pytest.approx(0.0, abs=1e-9)
     point = obstacle.center + d * direction
     expected = d**2 / (r * (1 + eps))**2 - 1.0
-    assert constraint_19(point, obstacle) == pytest.approx(expected, rel=1e-9, abs=1e-9)
+    assert _c19(point, obstacle) == pytest.approx(expected, rel=1e-9, abs=1e-9)
+    # the depth that (19) means, in metres, to the inflated radius
+    depth = penetration(point, (obstacle,))[0]
+    assert depth == pytest.approx(obstacle.inflated_radius - d, abs=1e-6)
 
 
 def test_constraint_19_hand_values():
     obstacle = Obstacle(0.0, 0.0, 1.0, epsilon=0.1)
     # 2.2^2 / 1.1^2 - 1 = 4 - 1 = 3; at the centre -1; at the inflated radius 1.1: 0.
-    assert constraint_19(np.array([2.2, 0.0]), obstacle) == pytest.approx(3.0)
-    assert constraint_19(np.array([0.0, 0.0]), obstacle) == pytest.approx(-1.0)
-    assert constraint_19(np.array([0.0, -1.1]), obstacle) == pytest.approx(0.0, abs=1e-12)
+    assert _c19(np.array([2.2, 0.0]), obstacle) == pytest.approx(3.0)
+    assert _c19(np.array([0.0, 0.0]), obstacle) == pytest.approx(-1.0)
+    assert _c19(np.array([0.0, -1.1]), obstacle) == pytest.approx(0.0, abs=1e-12)
     assert obstacle.inflated_radius == pytest.approx(1.1)
+    assert obstacle.backoff == pytest.approx(0.1)
 
 
-def test_constraint_19_reads_only_the_position_of_a_pose():
-    obstacle = Obstacle(1.0, 1.0, 0.5, epsilon=0.0)
-    assert constraint_19(np.array([2.0, 1.0, 2.7]), obstacle) == pytest.approx(3.0)
+def test_constraint_19_is_the_same_function_for_casadi():
+    p = ca.SX.sym('p', 2)
+    f = ca.Function('c19', [p], [constraint_19(p[0] - 1.0, p[1] + 2.0, 0.5)])
+    for point in ([0.0, 0.0], [1.5, -2.0], [3.0, 4.0]):
+        assert float(f(point)) == pytest.approx(constraint_19(point[0] - 1.0, point[1] + 2.0,
+                                                              0.5))
 
 
 @pytest.mark.parametrize('kwargs', [

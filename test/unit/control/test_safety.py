@@ -25,11 +25,11 @@ def test_a_command_into_an_obstacle_is_slowed_keeping_its_turn():
     check = SafetyCheck(0.3, (OBSTACLE,))
     pose = np.array([0.5, 0.0, 0.0])  # 0.17 m before the inflated circle, heading at it
     out, change = check.filter(pose, np.array([1.0, 0.3]))
-    assert change is not None and change.obstacle == 0
+    assert change is not None and change.index == 0 and change.obstacle == OBSTACLE
     assert out[1] == 0.3 and 0.0 <= out[0] < 1.0
     assert out[0] == pytest.approx(change.scale)
     assert 0.0 < change.ahead <= 0.3
-    assert 'obstacle 0' in change.describe((OBSTACLE,))
+    assert 'obstacle 0' in change.describe()
 
 
 def test_turning_on_the_spot_always_passes():

@@ -1,0 +1,129 @@
+"""
+The in-process loop and the system over DDS agree; neither controller collides (issue 10).
+
+For each scenario -- the paper's, a figure-eight, and an unseen-like one (a wider circle off
+the origin, driven faster, two obstacles of different radii on it, the robot started 0.3 m /
+0.2 rad off its reference) -- five NMPC robots and five DFL robots (EKF, seeds 1-5) run at
+once over real DDS, each in its own namespace with its own plant (one world each: they do
+not see one another), every node a process, one recorder.  The same seeds run in-process
+(``p3at sim``'s system: the same loops and a model of the transport).  Compared, per scenario
+and controller, over the first ``WINDOW`` seconds after each robot's trajectory clock:
+
+- the mean path RMS (after the 10 s transient) within ``PATH_TOLERANCE`` (relative, with a
+  floor in metres) of each other;
+- the mean minimum clearance within ``CLEARANCE_TOLERANCE`` [m];
+- over DDS, no collision in any run.
+
+``pytest -s`` prints the agreement table (docs/performance.md keeps the last one).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from p3at_nmpc.app.params import default_params_file
+from p3at_nmpc.app.system import node_values, simulation
+from p3at_nmpc.evaluation.metrics import compute_metrics, Metrics, World
+from p3at_nmpc.evaluation.run_log import SimResult
+from p3at_nmpc.evaluation.scenarios import flat, SCENARIOS
+from p3at_nmpc.report.bag_run import read_run
+import pytest
+from support.system import check_ran_and_stopped, Robot, System, warm_codegen_cache
+import yaml
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+SEEDS = (1, 2, 3, 4, 5)
+CONTROLLERS = ('nmpc', 'dfl')
+WINDOW = 20.0  # [s] after the trajectory clock: every obstacle of the scenarios passed
+RUN = 23.0  # [s] of the DDS system once every node reports
+#: Agreement of the means over the seeds.  Path RMS: 15 % or 1 cm, whichever is larger;
+#: minimum clearance: 2 cm (a tenth of the DFL's detour gap, two thirds of the NMPC's
+#: back-off on the paper's obstacle).
+PATH_TOLERANCE = (0.15, 0.01)
+CLEARANCE_TOLERANCE = 0.02
+
+
+def _truncated(run: SimResult, seconds: float) -> SimResult:
+    """Return the samples of ``run`` within ``seconds`` of its start."""
+    keep = run.t <= seconds + 1e-9
+    values = {}
+    for name, value in vars(run).items():
+        if isinstance(value, (np.ndarray, list)) and len(value) == len(run.t):
+            value = np.asarray(value)[keep] if isinstance(value, np.ndarray) else \
+                [v for v, k in zip(value, keep) if k]
+        values[name] = value
+    return SimResult(**values)
+
+
+def _in_process(scenario: str, controller: str, seed: int) -> Metrics:
+    overrides = [f'{k}={yaml.safe_dump(v, default_flow_style=True).strip()}'
+                 for k, v in flat(SCENARIOS[scenario]).items()] + [f'seed={seed}']
+    values = node_values([default_params_file()], 'ekf', controller, overrides)
+    sim = simulation('ekf', controller, values, WINDOW + 1.0)
+    return compute_metrics(_truncated(sim.run(), WINDOW), World.from_config(sim.shared))
+
+
+def _robots(scenario: str) -> list[Robot]:
+    parameters = flat(SCENARIOS[scenario])
+    pose = tuple(parameters.get('initial_pose', (2.3, 0.0, 1.7707963267948966)))
+    return [Robot(f'{controller}{seed}', 'ekf', controller, seed=seed, initial_pose=pose,
+                  parameters=parameters)
+            for controller in CONTROLLERS for seed in SEEDS]
+
+
+@pytest.fixture(scope='module')
+def codegen():
+    warm_codegen_cache({})
+
+
+@pytest.mark.timeout(400)
+@pytest.mark.parametrize('scenario', ['paper', 'figure_eight', 'off_origin'])
+def test_in_process_and_dds_agree_and_nothing_collides(tmp_path, codegen, scenario):
+    robots = _robots(scenario)
+    system = System(tmp_path, robots, 0.1)
+    try:
+        up = system.wait_until_up()
+        system.run(RUN)
+        codes = system.stop()
+    finally:
+        system.close()
+    check_ran_and_stopped(system, codes)
+    dds: dict[str, list[Metrics]] = {c: [] for c in CONTROLLERS}
+    for robot in robots:
+        recorded = read_run(system.bag_dir, robot.namespace)
+        run = recorded.run
+        assert run.t[-1] >= WINDOW, (robot.namespace, run.t[-1])
+        dds[robot.controller].append(compute_metrics(_truncated(run, WINDOW), recorded.world))
+    sim = {c: [_in_process(scenario, c, seed) for seed in SEEDS] for c in CONTROLLERS}
+
+    print(f'\n== {scenario}: {len(robots)} robots up after {up:.0f} s, {WINDOW:g} s compared ==')
+    print('| scenario | controller | path RMS m in-process | path RMS m DDS | '
+          'min clearance m in-process | min clearance m DDS | collisions DDS |')
+    print('|---|---|---|---|---|---|---|')
+    for c in CONTROLLERS:
+        row = [_mean(sim[c], 'path_rms_m'), _mean(dds[c], 'path_rms_m'),
+               _mean(sim[c], 'min_clearance_m'), _mean(dds[c], 'min_clearance_m')]
+        print(f'| {scenario} | {c} | {_pm(sim[c], "path_rms_m")} | {_pm(dds[c], "path_rms_m")} | '
+              f'{_pm(sim[c], "min_clearance_m")} | {_pm(dds[c], "min_clearance_m")} | '
+              f'{sum(m.collisions for m in dds[c])} of {len(dds[c])} runs |')
+        path_sim, path_dds, clear_sim, clear_dds = row
+        relative, floor = PATH_TOLERANCE
+        assert abs(path_dds - path_sim) <= max(relative * path_sim, floor), (c, row)
+        if math.isfinite(clear_sim):
+            assert abs(clear_dds - clear_sim) <= CLEARANCE_TOLERANCE, (c, row)
+    for c in CONTROLLERS:
+        assert all(m.collisions == 0 and m.min_clearance_m > 0.0 for m in dds[c]), (
+            c, [m.min_clearance_m for m in dds[c]])
+
+
+def _mean(metrics: list[Metrics], name: str) -> float:
+    return float(np.mean([getattr(m, name) for m in metrics]))
+
+
+def _pm(metrics: list[Metrics], name: str) -> str:
+    values = np.array([getattr(m, name) for m in metrics])
+    if not np.all(np.isfinite(values)):
+        return 'no obstacle'
+    return f'{values.mean():.4f} ± {values.std(ddof=1):.4f}'

@@ -1,0 +1,194 @@
+"""The controller's loop (loop/control_loop.py), driven step by step as a node drives it."""
+
+import dataclasses
+
+import numpy as np
+from p3at_nmpc.config import SharedConfig
+from p3at_nmpc.control.dfl import DflConfig, DflController
+from p3at_nmpc.control.nmpc import NmpcConfig, NmpcController
+from p3at_nmpc.loop.control_loop import ControlLoop, ControlLoopConfig
+from p3at_nmpc.loop.simulation import Feedforward
+from p3at_nmpc.loop.status import ERROR, MemoryLog, OK, WARN
+from p3at_nmpc.obstacles import Obstacle
+from p3at_nmpc.trajectory import make_trajectory
+import pytest
+
+AWAY = {'obstacles_x': (10.0,), 'obstacles_y': (10.0,), 'obstacles_radius': (0.3,)}
+SHARED = SharedConfig(**AWAY)
+DT = SHARED.dt
+START = 1000.0  # the node clock's reading at the first step [s]
+POSE = np.array(SHARED.initial_pose)
+
+
+class Driver:
+    """Runs a loop as its node would: estimates in, a tick every dt."""
+
+    def __init__(self, controller, **config) -> None:
+        self.log = MemoryLog()
+        self.loop = ControlLoop(controller, ControlLoopConfig(**config), DT, self.log)
+        self.now = START
+        self.pose = POSE.copy()
+
+    def step(self, estimate: bool = True):
+        """Deliver an estimate of this instant (if asked), then tick; advance dt."""
+        if estimate:
+            self.loop.on_estimate(self.pose, self.now, self.now)
+        tick = self.loop.tick(self.now)
+        self.now += DT
+        return tick
+
+
+@pytest.fixture
+def nmpc():
+    return Driver(NmpcController.from_shared(NmpcConfig(max_fallback_steps=2), SHARED))
+
+
+def test_without_estimates_it_commands_zero_and_says_why(nmpc):
+    tick = nmpc.step(estimate=False)
+    assert np.all(tick.u == 0.0) and tick.info is None and tick.reference is None
+    status = nmpc.loop.status()
+    assert status.level == WARN and 'no odometry yet' in status.message
+    assert status.values['status'] == 'waiting'
+
+
+def test_stale_odometry_stops_the_robot_and_the_reference_waits(nmpc):
+    for _ in range(20):
+        assert nmpc.step().info.status == 'ok'
+    for _ in range(15):  # 1.5 s without odometry: it drives on odom_timeout, then stops
+        tick = nmpc.step(estimate=False)
+        last = tick.reference if tick.reference is not None else last
+    assert np.all(tick.u == 0.0)
+    status = nmpc.loop.status()
+    assert status.level == WARN and 'old' in status.message
+    assert nmpc.loop.clock.holding
+    resumed = nmpc.step().reference
+    assert np.hypot(*(resumed[:2] - last[:2])) < 0.5 * 0.15  # it moved one period on
+    assert nmpc.loop.clock.held > 1.0
+    assert nmpc.loop.status().level == OK
+
+
+def test_an_injected_failure_follows_the_shifted_plan_then_stops(nmpc):
+    for _ in range(10):
+        nmpc.step()
+    assert nmpc.loop.status().message == 'tracking'
+    nmpc.loop.controller.inject_failure(3)
+    for k in (1, 2):
+        tick = nmpc.step()
+        status = nmpc.loop.status()
+        assert status.level == WARN and 'shifted previous plan' in status.message
+        assert status.values['status'] == 'nonfinite' and status.values['fallback_steps'] == k
+        assert tick.u[0] > 0.0 and not tick.alarm
+    tick = nmpc.step()  # the third failure: beyond max_fallback_steps = 2
+    assert np.all(tick.u == 0.0) and tick.alarm  # an error: publish it now
+    status = nmpc.loop.status()
+    assert status.level == ERROR and 'stopped' in status.message
+    nmpc.loop.published(status, periodic=False)
+    assert nmpc.step().info.status == 'ok'  # it recovers
+    assert nmpc.loop.status().level == OK
+
+
+def test_an_obstacle_on_the_estimate_is_an_error_until_the_next_publication(nmpc):
+    for _ in range(5):
+        nmpc.step()
+    nmpc.loop.set_obstacles([Obstacle(*nmpc.pose[:2], 0.8, 0.1)])
+    nmpc.step()
+    status = nmpc.loop.status()
+    assert status.level == ERROR and 'inside an obstacle' in status.message
+    assert status.values['estimate_clearance_m'] == pytest.approx(-0.8, abs=1e-3)
+    assert status.values['max_slack'] > 0.5
+    nmpc.loop.set_obstacles([Obstacle(10.0, 10.0, 0.3, 0.1)])
+    nmpc.step()  # one good step does not hide the bad one before the publication ...
+    assert nmpc.loop.status().level == ERROR
+    nmpc.loop.published(nmpc.loop.status())  # ... which starts the figures afresh
+    nmpc.step()
+    status = nmpc.loop.status()
+    assert status.level == OK and status.values['max_slack'] == 0.0
+    assert status.values['estimate_clearance_m'] > 10.0
+
+
+def test_boxed_in_it_stops_reports_an_error_and_the_clock_stands(nmpc):
+    for _ in range(5):
+        nmpc.step()
+    x, y, theta = nmpc.pose
+    angles = theta + np.arange(4) * np.pi / 2
+    nmpc.loop.set_obstacles([Obstacle(x + np.cos(a), y + np.sin(a), 0.8, 0.1) for a in angles])
+    ticks = [nmpc.step() for _ in range(3)]
+    assert all(np.all(t.u == 0.0) for t in ticks)
+    status = nmpc.loop.status()
+    assert status.level == ERROR and 'avoidance infeasible: stopped' in status.message
+    assert status.values['status'] == 'infeasible' and status.values['infeasible_steps'] == 3
+    assert nmpc.loop.clock.holding
+
+
+def test_the_estimate_is_predicted_to_the_control_tick():
+    driver = Driver(NmpcController.from_shared(NmpcConfig(), SHARED))
+    for _ in range(6):
+        driver.step()
+    v = float(driver.loop.history.at(driver.now)[0])
+    assert v > 0.2  # the robot is meant to move: the test exercises the prediction
+    driver.loop.on_estimate(driver.pose, driver.now - 0.08, driver.now)  # stamped 80 ms ago
+    driver.loop.tick(driver.now)
+    ahead = (driver.loop.at_tick - driver.pose)[:2] @ [np.cos(POSE[2]), np.sin(POSE[2])]
+    assert 0.9 * v * 0.08 < ahead < 1.1 * v * 0.08 + 0.005, (ahead, v)
+    driver.loop.configure(ControlLoopConfig(latency_compensation=False))
+    driver.loop.on_estimate(driver.pose, driver.now - 0.08, driver.now)
+    driver.loop.tick(driver.now + DT)
+    np.testing.assert_array_equal(driver.loop.at_tick, driver.pose)
+
+
+def test_a_loop_frozen_for_seconds_does_not_let_the_reference_run_away():
+    # The process was stopped (SIGSTOP) for 2 s: no tick, so no command; the robot's
+    # watchdog stopped it.  The estimate is fresh again at the next tick, and the reference
+    # must resume where the loop stopped, not 2 s further on.
+    driver = Driver(DflController.from_shared(DflConfig(), SHARED))
+    for _ in range(20):
+        before = driver.step().reference
+    driver.now += 2.0
+    after = driver.step().reference
+    assert np.hypot(*(after[:2] - before[:2])) < 2 * 0.5 * DT
+
+
+def test_a_lasting_tracking_error_warns_stops_and_then_resumes_from_the_nearest_point():
+    # The pose stays where it is while the reference runs away from it (small bounds and
+    # time keep the test short).
+    driver = Driver(NmpcController.from_shared(NmpcConfig(), SHARED), tracking_error_warn=0.4,
+                    tracking_error_stop=0.8, tracking_error_time=0.5)
+    levels = []
+    for _ in range(60):
+        tick = driver.step()
+        levels.append((driver.loop.status().level, np.any(tick.u != 0.0)))
+    assert (WARN, True) in levels  # above the warning bound, still driving
+    stop = levels.index((ERROR, False))
+    assert driver.loop.tracking.stops >= 1
+    # It held the robot for tracking_error_time, then resumed near the pose and drove on.
+    resumed = next(k for k in range(stop, 60) if levels[k][1])
+    assert (resumed - stop) * DT == pytest.approx(0.5, abs=0.15)
+    assert any('resuming after tracking stop' in text for _, text in driver.log.lines)
+    assert driver.loop.status().values['tracking_stops'] == driver.loop.tracking.stops
+
+
+def test_a_command_into_an_obstacle_is_slowed_and_reported():
+    shared = SharedConfig(initial_pose=(2.0, 0.0, np.pi / 2))  # the obstacle is at (-2, 0)
+    controller = Feedforward(make_trajectory(shared))  # blind: drives through it
+    controller.set_obstacles([Obstacle(-2.0, 0.0, 0.3, 0.1)])
+    driver = Driver(controller)
+    traj = make_trajectory(shared)
+    interventions = 0
+    for k in range(140):  # the reference reaches the obstacle at 12.6 s
+        r = traj(driver.loop.clock.time(driver.now))
+        driver.pose = np.array([r.x, r.y, r.theta], dtype=float)
+        tick = driver.step()
+        interventions += int(tick.u[0] < 0.5 - 1e-9)
+    assert interventions > 0 and driver.loop.safety_interventions == interventions
+    status = driver.loop.status()
+    assert status.values['safety_interventions'] == interventions
+    assert any('safety check slowed the command' in m for m in
+               [driver.loop.status().message] + [t for _, t in driver.log.lines]) or \
+        status.level == WARN
+
+
+def test_a_runtime_change_of_the_loop_reaches_every_part(nmpc):
+    config = dataclasses.replace(nmpc.loop.config, odom_timeout=2.0, safety_lookahead=0.6)
+    nmpc.loop.configure(config)
+    assert nmpc.loop.safety.lookahead == 0.6 and nmpc.loop.history.horizon == 2.0
+    assert nmpc.loop.tracking.config is config
