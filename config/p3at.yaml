@@ -1,4 +1,4 @@
-# p3at_nmpc: one parameter file for the whole system (DESIGN section 5).
+# p3at_nmpc: one parameter file for the whole system (docs/design.md, section 5).
 #
 # The '/**:' section is read the same way by every node; each node also reads its own
 # '/**/NODE_NAME:' section ('/**/' so that a namespaced node still matches).  Values are the

@@ -254,10 +254,10 @@ def _require_equal_lengths(names: Sequence[str], *lists: Sequence[Any]) -> None:
 @dataclass(frozen=True)
 class SharedConfig:
     """
-    The world and noise description that every node reads the same way (DESIGN section 5).
+    The world and noise description that every node reads the same way (docs/design.md, section 5).
 
     Table I of the paper gives the noise values; the circle, landmarks and obstacle are our
-    reading of the paper's scenario (``notes/paper-reference.md``).
+    reading of the paper's scenario (``docs/background.md``).
     """
 
     dt: float = param(0.1, 'sample time of the sensors and of control [s] (Table I: 0.1)',
@@ -286,7 +286,7 @@ class SharedConfig:
         (0.3,), 'circular obstacle radii r_o [m]', name='obstacles.radius', kind='floats',
         lo=0.0, lo_open=True)
     obstacles_epsilon: tuple[float, ...] = param(
-        (), 'relative back-off eps of (19) per obstacle; empty: obstacle_epsilon for all',
+        (), 'relative back-off eps of (19) per obstacle; empty: obstacles.default_epsilon for all',
         name='obstacles.epsilon', kind='floats', lo=0.0, hi=10.0)
     obstacle_epsilon: float = param(0.1, 'default relative back-off eps of (19)',
                                     name='obstacles.default_epsilon', lo=0.0, hi=10.0)

@@ -2,8 +2,8 @@
 Test-wide settings: DDS discovery stays on this host, and each run gets its own domain.
 
 ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` keeps Fast DDS discovery off the network
-(DESIGN section 4).  A per-process ``ROS_DOMAIN_ID`` keeps concurrent test runs on one machine
-from hearing each other's topics; child processes (the nodes under test) inherit both.
+(docs/design.md, section 4).  A per-process ``ROS_DOMAIN_ID`` keeps concurrent test runs on one
+machine from hearing each other's topics; child processes (the nodes under test) inherit both.
 """
 
 import os

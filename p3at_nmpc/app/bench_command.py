@@ -17,7 +17,7 @@ BENCHMARKS = {'control': 'p3at_nmpc.benchmarks.control',
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Return the options of ``p3at bench`` (DESIGN sections 3 and 6)."""
+    """Return the options of ``p3at bench`` (docs/design.md, sections 3 and 6)."""
     parser.add_argument('--json', type=Path, default=None,
                         help='also write {setup: {mean_ms, p50_ms, p99_ms, max_ms, ...}}')
     parser.add_argument('--only', choices=sorted(BENCHMARKS), action='append', default=None,

@@ -24,6 +24,7 @@ from . import roster
 
 __all__ = ['ros_environment', 'NodeSpec', 'NodeProcess', 'NodeGroup', 'overrides_yaml']
 
+
 def ros_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
     """Return the environment for a node: discovery on localhost, the ament index set."""
     env = dict(os.environ if base is None else base)

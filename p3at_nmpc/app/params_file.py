@@ -50,7 +50,7 @@ def load_parameters(paths: Sequence[str | os.PathLike], node_name: str,
 
     ``overrides`` (e.g. from ``--set name=value``) win over every file.  An empty list is
     kept: rcl passes it as "not set", which replaces the declared default, so that
-    ``obstacles.x: []`` means no obstacle (DESIGN section 5).
+    ``obstacles.x: []`` means no obstacle (docs/design.md, section 5).
     """
     fqn = '/' + '/'.join(p for p in (namespace.strip('/'), node_name) if p)
     values: dict[str, Any] = {}

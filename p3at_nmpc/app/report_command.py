@@ -14,7 +14,7 @@ __all__ = ['add_arguments', 'run']
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the options of ``p3at report`` (DESIGN section 3)."""
+    """Add the options of ``p3at report`` (docs/design.md, section 3)."""
     parser.add_argument('bag', type=Path, metavar='BAG_DIR', help='a rosbag2 (MCAP) directory')
     parser.add_argument('--out', type=Path, default=Path('out/report'))
     parser.add_argument('--namespace', default='', help="the robot's namespace, e.g. robot1")

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 import sys
 
 from .params import add_system_arguments, default_params_file
 from .system import node_values, simulation
 from ..config import ConfigError
+from ..evaluation.metrics import format_value
 
 __all__ = ['add_arguments', 'run']
 
@@ -37,5 +37,6 @@ def run(args: argparse.Namespace) -> int:
     title = f'{args.estimator.upper()}-{args.controller.upper()} (in-process)'
     metrics = write_report(result, args.out, title, sim.shared)
     print(f'p3at sim: {title}, {args.duration:g} s, figures and metrics in {args.out}')
-    print(json.dumps(metrics, indent=2))
+    for key, value in metrics.items():
+        print(f'    {key:26s} {format_value(key, value)}')
     return 0

@@ -1,5 +1,7 @@
 """
-The transport of a recorded DDS run, in the terms of the simulation's model (:mod:`p3at_nmpc.loop.transport`).
+The transport of a recorded DDS run, in the terms of the simulation's model.
+
+The model is :mod:`p3at_nmpc.loop.transport`.
 
 The recorder stores every message with its receive time (the MCAP log time) and its DDS
 source timestamp (the MCAP publish time).  From a bag of ``p3at launch``:

@@ -19,15 +19,15 @@ finite or out of range (:func:`.guards.valid_input`) gets zero velocity and the 
 
 Near an obstacle the reference is replaced by the detour of Fig. 2, planned from the robot's
 state (:mod:`.detour`): when the robot comes within ``r_o + d1 + d2`` of an obstacle that
-stands in its way, the law tracks a path from where the robot is, with its velocity, in to
-the circle of radius ``r_o + d1`` (never inside the inflated obstacle ``r_o (1 + eps)`` that
-the loop's safety check keeps the robot out of), round it and out to the nominal reference,
-which it rejoins on time.  One detour is followed at a time; it is planned again from the robot's state when
-the robot, lagging (slowed by the safety check, say), has the obstacle between itself and
-the detour's point.  ``ControlInfo.reference`` stays the nominal reference (docs/design.md,
-section 4); ``active_detour`` says when the detour is tracked.  With the paper's gains the
-loop is lightly damped (damping ratio kd / (2 sqrt(kp)) = 0.29), so the robot overshoots the
-detour circle inwards by some centimetres.
+stands in its way, the law tracks a path from where the robot is, with its velocity, in to the
+circle of radius ``r_o + d1`` (never inside the inflated obstacle ``r_o (1 + eps)`` that the
+loop's safety check keeps the robot out of), round it and out to the nominal reference, which
+it rejoins on time.  One detour is followed at a time; it is planned again from the robot's
+state when the robot, lagging (slowed by the safety check, say), has the obstacle between
+itself and the detour's point.  ``ControlInfo.reference`` stays the nominal reference
+(docs/design.md, section 4); ``active_detour`` says when the detour is tracked.  With the
+paper's gains the loop is lightly damped (damping ratio kd / (2 sqrt(kp)) = 0.29), so the robot
+overshoots the detour circle inwards by some centimetres.
 
 The loop's safety check may slow a command (:mod:`.safety`); :meth:`DflController.applied`
 then sets ``xi`` to the speed really sent, so that the compensator does not wind up.

@@ -18,7 +18,7 @@ really passed, by interpolation (:class:`.warmstart.PlanShift`).  The default is
 paper's real-robot horizon, T_H = 5 s at h = 0.25 s (N = 20), whatever the control period:
 with it the NMPC passes an obstacle on its path with zero slack, whereas with the paper's
 simulation horizon (T_H = 1 s at 0.1 s) a converged NMPC stops in front of it for good
-(``notes/paper-reference.md``) and so, without help, does the RTI.  For short horizons the
+(``docs/background.md``) and so, without help, does the RTI.  For short horizons the
 warm start is committed to one side of an obstacle it runs into (``commit_margin``,
 :class:`.warmstart.SideCommitment`), which lets them pass too; with the default horizon the
 commitment rarely acts.
@@ -114,7 +114,7 @@ class NmpcConfig:
 
 
 class NmpcController:
-    """The NMPC of (23): ``compute(x_hat, t) -> (u, info)`` (DESIGN section 1)."""
+    """The NMPC of (23): ``compute(x_hat, t) -> (u, info)`` (docs/design.md, section 1)."""
 
     def __init__(self, config: NmpcConfig, trajectory: Trajectory,
                  obstacles: Sequence[Obstacle] = (),

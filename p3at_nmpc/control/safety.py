@@ -2,7 +2,7 @@
 The safety check that every controller's command passes: (19) over a short lookahead.
 
 Whatever a controller asks for, the loop (:mod:`p3at_nmpc.loop.control_loop`) gives the
-command to :meth:`SafetyCheck.filter` before it is sent.  The check follows the arc that the
+command to :meth:`SafetyCheck.check` before it is sent.  The check follows the arc that the
 command ``(v, w)`` drives from the pose of the tick for ``lookahead`` seconds (the unicycle
 (1) at a constant command: a segment, or an arc of a circle, whose least distance to each
 obstacle's centre is found exactly) and asks (19) -- through
@@ -76,7 +76,7 @@ class SafetyCheck:
         self._inflated = np.array([o.inflated_radius for o in self.obstacles])
         self._centres = np.array([[o.x, o.y] for o in self.obstacles]).reshape(-1, 2)
 
-    def filter(self, pose: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, Intervention | None]:
+    def check(self, pose: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, Intervention | None]:
         """Return the command to send for ``u`` at ``pose``, and the change made (None: none)."""
         v, w = float(u[0]), float(u[1])
         if self.lookahead <= 0.0 or not self.obstacles or v == 0.0:

@@ -5,7 +5,7 @@ Both act on a plan ``X`` (N + 1, 3) of poses at the shooting nodes ``k h`` and `
 of controls held over each interval (rows are nodes; numpy, no CasADi).
 
 Shift.  Without it the robot stops for good in front of an obstacle on its path
-(``notes/perf-reference.md``): the unshifted plan is a solution of the previous sample's
+(``docs/background.md``): the unshifted plan is a solution of the previous sample's
 problem, one interval behind.  The control period ``tau`` need not equal ``h``, so the plan
 is re-sampled at ``tau + k h``: poses by linear interpolation between nodes, controls as the
 average of the old zero-order hold over each new interval (the exact average, a blend of two

@@ -19,7 +19,7 @@ matches at the bound), ``sigma^2 = s P_k`` from (14) at the command (floored).  
 actuator fault (real controls far from the commands) unexplainable, and the estimate then
 trusts a wrong motion model with a converged covariance (``docs/reliability.md``, O3).
 Noise legitimately drives the real controls past the command bounds (15), so those are not
-imposed on them either (``notes/paper-reference.md``).  ``s`` is 1 unless
+imposed on them either (``docs/background.md``).  ``s`` is 1 unless
 :class:`~p3at_nmpc.estimation.mhe.Mhe` has found the actuators persistently disagreeing
 with the commands and re-estimated the control noise from the window.
 

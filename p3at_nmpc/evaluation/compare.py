@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import argparse
 from concurrent.futures import as_completed, ProcessPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 import os
 from pathlib import Path
 import sys
@@ -67,9 +67,9 @@ def node_values(scenario: Scenario, paths: Sequence[str | os.PathLike[str]],
     """
     Return each node's parameter values under ``scenario`` with the plant seed ``seed``.
 
-    The overrides are applied after the files (an empty list then means none, as DESIGN
-    section 5 reads it).  Raises :class:`ConfigError` for an override that names no shared
-    parameter (``'/**'``) or no parameter of its node.
+    The overrides are applied after the files (an empty list then means none, as
+    docs/design.md, section 5 reads it).  Raises :class:`ConfigError` for an override that
+    names no shared parameter (``'/**'``) or no parameter of its node.
     """
     for section, overrides in scenario.overrides.items():
         known = _SHARED_NAMES if section == '/**' else node_specs(section)
@@ -259,7 +259,7 @@ def write_comparison(comparison: Comparison, out_dir: str | os.PathLike[str]) ->
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the options of ``p3at compare`` (DESIGN section 3)."""
+    """Add the options of ``p3at compare`` (docs/design.md, section 3)."""
     parser.add_argument('--scenario', choices=tuple(SCENARIOS), default='paper',
                         help='; '.join(f'{s.name}: {s.description}' for s in SCENARIOS.values()))
     parser.add_argument('--seeds', type=int, default=20, help='noise seeds per case')

@@ -5,7 +5,7 @@ Tracking, localisation, clearance and timing figures of one closed-loop run, and
 in-process simulation or rebuilt from a bag) to a :class:`Metrics` record; :func:`summarise`
 gives the mean and a 95 % confidence interval (t distribution) of each figure over seeds;
 :func:`markdown_table` renders either.  The definitions follow the paper's evaluation and
-the independent reproduction (``notes/paper-reference.md``):
+the reproduction of the paper (``docs/background.md``):
 
 - *tracking*: distance from the true position to the reference position at the same time,
   over the samples at or after ``transient`` seconds;
@@ -43,7 +43,7 @@ from ..loop.simulation import SimResult
 from ..obstacles import clearance, Obstacle, obstacles_from_config
 
 __all__ = ['World', 'Metrics', 'Summary', 'compute_metrics', 'path_distance', 'summarise',
-           'markdown_table', 'DEFAULT_COLUMNS', 'ALL_COLUMNS']
+           'markdown_table', 'format_value', 'DEFAULT_COLUMNS', 'ALL_COLUMNS']
 
 
 @dataclass(frozen=True)
@@ -280,6 +280,11 @@ def summarise(runs: Sequence[Metrics], confidence: float = 0.95) -> dict[str, Su
 _FIELDS = {f.name: f for f in dataclasses.fields(Metrics)}
 
 
+def format_value(name: str, value: Any) -> str:
+    """Return a figure of :class:`Metrics` (or a :class:`Summary` of it) as a table shows it."""
+    return _cell(name, value)
+
+
 def _cell(name: str, value: Any) -> str:
     f = _FIELDS[name]
     digits = f.metadata['digits']
@@ -295,6 +300,8 @@ def _cell(name: str, value: Any) -> str:
         return 'yes' if value else 'no'
     if isinstance(value, float):
         return 'n/a' if math.isnan(value) else f'{value:.{digits}g}'
+    if value is None:  # a figure of Metrics.to_dict() without samples, or inf
+        return 'n/a'
     return str(value)
 
 

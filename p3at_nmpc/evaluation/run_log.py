@@ -87,7 +87,7 @@ class _Stream:
         self.times.append(float(t))
         self.values.append(value)
 
-    def sorted(self) -> tuple[np.ndarray, list]:
+    def ordered(self) -> tuple[np.ndarray, list]:
         times = np.asarray(self.times, dtype=float)
         order = np.argsort(times, kind='stable')
         return times[order], [self.values[i] for i in order]
@@ -109,8 +109,8 @@ class RunLog:
         self.collisions: int | None = None
 
     def samples(self, obstacles: Sequence[Obstacle] = ()) -> SimResult:
-        """Return the run as samples (module text); ``obstacles`` give the clearance."""
-        stamps, poses = self.truth.sorted()
+        """Turn the streams into one row per sample (module text); obstacles: for clearance."""
+        stamps, poses = self.truth.ordered()
         n = len(stamps)
         if not n:
             raise ValueError('a run without ground truth has no samples')
@@ -121,25 +121,25 @@ class RunLog:
         P = np.full((n, 3, 3), np.nan)
         u = np.full((n, 2), np.nan)
         reference = np.full((n, 5), np.nan)
-        times, values = self.estimates.sorted()
+        times, values = self.estimates.ordered()
         held = _hold(times, ends)
         _fill(x_hat, held, [v[0] for v in values])
         _fill(P, held, [v[1] for v in values])
-        times, values = self.commands.sorted()
+        times, values = self.commands.ordered()
         _fill(u, _hold(times, ends), values)
-        covered = _interpolate(reference, stamps, *self.references.sorted())
+        covered = _interpolate(reference, stamps, *self.references.ordered())
         solve_time = np.full(n, np.nan)
         max_slack = np.full(n, np.nan)
         fallback = np.zeros(n, dtype=int)
         status = [''] * n
-        times, values = self.steps.sorted()
+        times, values = self.steps.ordered()
         for k, (solve, slack, fallback_steps, word) in zip(_sample_of(times, stamps, ends),
                                                            values):
             if k >= 0:
                 solve_time[k], max_slack[k] = solve, slack
                 fallback[k], status[k] = fallback_steps, word
         update_time = np.full(n, np.nan)
-        times, values = self.updates.sorted()
+        times, values = self.updates.ordered()
         for k, value in zip(_sample_of(times, stamps, ends), values):
             if k >= 0:
                 update_time[k] = value
@@ -159,11 +159,11 @@ class RunLog:
     def _clearance(self, x_true: np.ndarray, stamps: np.ndarray, ends: np.ndarray,
                    obstacles: Sequence[Obstacle]) -> np.ndarray:
         """Return each sample's least clearance: recorded, or sharpened from the poses."""
-        times, values = self.clearances.sorted()
+        times, values = self.clearances.ordered()
         if len(times) == len(stamps):
             return np.asarray(values, dtype=float)
         gaps = np.asarray(clearance(x_true[:, :2], tuple(obstacles)), dtype=float)
-        times, values = self.plant_minima.sorted()
+        times, values = self.plant_minima.ordered()
         lowest, first = math.inf, 0
         for k, reported in zip(_sample_of(times, stamps, ends), values):
             if k < 0:
@@ -176,7 +176,7 @@ class RunLog:
 
 
 def _hold(times: np.ndarray, ends: np.ndarray) -> np.ndarray:
-    """Index of the latest value before each sample's end (-1: none yet)."""
+    """Return the index of the latest value before each sample's end (-1: none yet)."""
     return np.searchsorted(times, ends, side='left') - 1
 
 

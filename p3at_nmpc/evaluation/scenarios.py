@@ -38,7 +38,7 @@ _NO_OBSTACLE = {'obstacles.x': [], 'obstacles.y': [], 'obstacles.radius': [],
 
 
 def _off_origin() -> dict[str, Any]:
-    """A wider circle off the origin, faster than the paper's, two obstacles on it."""
+    """Return a wider circle off the origin, faster than the paper's, two obstacles on it."""
     cx, cy, radius = 1.5, -1.0, 3.0
     on = [(math.radians(130.0), 0.25), (math.radians(250.0), 0.5)]
     return {'trajectory.center': [cx, cy], 'trajectory.radius': radius,

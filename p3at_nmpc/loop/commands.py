@@ -19,7 +19,7 @@ longer ago than the horizon (a stamp from another clock) is taken as it is.
 
 from __future__ import annotations
 
-from bisect import bisect_right, insort
+from bisect import bisect_right
 import math
 
 import numpy as np

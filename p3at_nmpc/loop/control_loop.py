@@ -248,7 +248,7 @@ class ControlLoop:
             self.clock.hold(now)
         if not np.all(np.isfinite(u)):  # the controllers never return one; never pass it on
             u = np.zeros(2)
-        u, intervention = self.safety.filter(pose, u)
+        u, intervention = self.safety.check(pose, u)
         if intervention is not None:
             self._note_intervention(intervention, u)
         self.info = info
@@ -260,7 +260,7 @@ class ControlLoop:
     def _resume(self, pose: np.ndarray, now: float) -> None:
         """Resume after a tracking stop: from the reference point nearest the robot."""
         t = self.controller.trajectory.nearest_time(pose[:2], self.clock.time(now))
-        self.clock.set(now, t)
+        self.clock.jump(now, t)
         reset = getattr(self.controller, 'reset', None)
         if reset is not None:
             reset()

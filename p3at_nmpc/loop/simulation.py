@@ -42,7 +42,7 @@ from ..config import SharedConfig
 from ..evaluation.run_log import RunLog, SimResult
 from ..interfaces import ControlInfo, Controller, Estimator
 from ..plant import Plant, PlantConfig
-from ..trajectory import make_trajectory, Trajectory
+from ..trajectory import Trajectory
 
 __all__ = ['Simulation', 'Feedforward', 'SimResult']
 
@@ -247,4 +247,3 @@ def _ns(t: float) -> int:
 def _seconds(ns: int) -> float:
     """Return a stamp of :func:`_ns` as simulated seconds."""
     return (ns - int(EPOCH * NS)) / NS
-

@@ -25,22 +25,22 @@ Tracking error (:class:`TrackingMonitor`).  The distance between the estimate an
 reference (``ControlInfo.reference``, not a detour) at every step.  Above
 ``tracking_error_warn`` for ``tracking_error_time`` seconds it is a warning.  Above
 ``tracking_error_stop`` for ``tracking_error_time`` seconds the loop stops: it commands zero
-velocity (the controller still runs, so its plan stays current) and the clock stands still.
-Why stop: an error that large and lasting means the robot no longer does what the
-controller's model predicts (a failing drive, a wheel blocked, a robot held or pushed by
-someone else's commands), so the predictions behind the obstacle avoidance are wrong too,
-and the robot is where the mission did not plan it to be (Nav2's controller server likewise
-aborts a goal after ``failure_tolerance`` or a progress checker's
-``movement_time_allowance``, and the robot stops).  The stop holds for
-``tracking_error_time`` seconds (ERROR, so a monitor and an operator see it); then the
-mission resumes by itself where it safely can: the trajectory clock is set to the time whose
-reference lies nearest the robot (within half a period, or a minute of an open curve), the
-controller starts afresh from there, and the monitor watches anew.  A fault that persists
-stops the robot again (``tracking_stops`` counts them); ``tracking_error_stop`` 0 turns the
-stop off.  The error counts against the nominal reference, so a detour counts too.  With the defaults, 0.5 m and 1 m for 3 s, passing the shipped obstacle
-raises nothing (at most 0.33 m with the NMPC, 0.56 m for under 1 s with the DFL), and an
-obstacle of radius 1 m on the path the warning but not the stop (above 1 m for 1.4 s with the
-NMPC, 2 s with the DFL); raise the bounds for larger obstacles on the path.
+velocity (the controller still runs, so its plan stays current) and the clock stands still. Why
+stop: an error that large and lasting means the robot no longer does what the controller's
+model predicts (a failing drive, a wheel blocked, a robot held or pushed by someone else's
+commands), so the predictions behind the obstacle avoidance are wrong too, and the robot is
+where the mission did not plan it to be (Nav2's controller server likewise aborts a goal after
+``failure_tolerance`` or a progress checker's ``movement_time_allowance``, and the robot
+stops).  The stop holds for ``tracking_error_time`` seconds (ERROR, so a monitor and an
+operator see it); then the mission resumes by itself where it safely can: the trajectory clock
+is set to the time whose reference lies nearest the robot (within half a period, or a minute of
+an open curve), the controller starts afresh from there, and the monitor watches anew.  A fault
+that persists stops the robot again (``tracking_stops`` counts them); ``tracking_error_stop`` 0
+turns the stop off.  The error counts against the nominal reference, so a detour counts too.
+With the defaults, 0.5 m and 1 m for 3 s, passing the shipped obstacle raises nothing (at most
+0.33 m with the NMPC, 0.56 m for under 1 s with the DFL), and an obstacle of radius 1 m on the
+path the warning but not the stop (above 1 m for 1.4 s with the NMPC, 2 s with the DFL); raise
+the bounds for larger obstacles on the path.
 """
 
 from __future__ import annotations
@@ -92,7 +92,7 @@ class TrajectoryClock:
             self._held_since = None
         return self.time(now)
 
-    def set(self, now: float, t: float) -> None:
+    def jump(self, now: float, t: float) -> None:
         """Run on from trajectory time ``t`` at ``now`` (a jump, forwards or back)."""
         self.start(now)
         self._held_since = None

@@ -17,12 +17,13 @@ probability ``drop``:
 - ``cmd_vel``: the controller's tick to the plant (the solve and the transport).
 
 The defaults were measured here over Fast DDS on one host (two cores shared with other work,
-1-minute load about 1; ``p3at launch`` of MHE + NMPC and EKF + DFL at dt = 0.1 s, 30 s each)
-by ``python -m p3at_nmpc.benchmarks.transport BAG`` (the recorder stores every message's DDS
+1-minute load about 1; ``p3at launch`` of MHE + NMPC and EKF + DFL at dt = 0.1 s, 30 s each) by
+``python -m p3at_nmpc.benchmarks.transport BAG`` (the recorder stores every message's DDS
 source timestamp beside its receive time): the 5th percentile as the delay, the mean above it
-as the jitter; the cmd_vel link between the NMPC's 2.0 + 1.9 ms and the DFL's 1.0 + 1.9 ms.
-An idle machine has less jitter, a loaded one more.  The controller's timer phase is drawn per run from the seed (the nodes start
-at no particular time), unless ``transport.controller_phase`` fixes it.
+as the jitter; the cmd_vel link between the NMPC's 2.0 + 1.9 ms and the DFL's 1.0 + 1.9 ms. An
+idle machine has less jitter, a loaded one more.  The controller's timer phase is drawn per run
+from the seed (the nodes start at no particular time), unless ``transport.controller_phase``
+fixes it.
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ class TransportConfig:
         0.0017, 'mean extra delay of the odometry link [s]', name='transport.odometry.jitter',
         lo=0.0, hi=1.0)
     cmd_vel_delay: float = param(
-        0.0015, "controller tick to plant: the solve and the transport [s]",
+        0.0015, 'controller tick to plant: the solve and the transport [s]',
         name='transport.cmd_vel.delay', lo=0.0, hi=1.0)
     cmd_vel_jitter: float = param(
         0.0019, 'mean extra delay of the cmd_vel link [s]', name='transport.cmd_vel.jitter',

@@ -158,7 +158,7 @@ def compute_time_figure(run: SimResult, title: str = '') -> Figure:
     if len(run.t) > 1:
         dt = float(np.median(np.diff(run.t)))
         ax.axhline(1e3 * dt, color='C3', ls='--', lw=1.0,
-                   label=f'sample period {1e3 * dt:g} ms')
+                   label=f'sample period {1e3 * dt:.4g} ms')
     if shown:
         ax.set_yscale('log')
     else:

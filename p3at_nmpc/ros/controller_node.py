@@ -1,7 +1,7 @@
 """
-The shared body of the controller nodes: a :class:`~p3at_nmpc.loop.control_loop.ControlLoop`
-behind the topics.
+The shared body of the controller nodes: a control loop behind the topics.
 
+The loop is :class:`~p3at_nmpc.loop.control_loop.ControlLoop`.
 Subscribes ``odometry/filtered`` (``nav_msgs/Odometry``, reliable, depth 10); a timer at the
 control period ``dt`` calls the loop's tick and publishes
 

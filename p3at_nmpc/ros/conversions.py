@@ -1,5 +1,5 @@
 """
-Conversions between ROS messages and the core's numpy arrays (DESIGN section 4).
+Conversions between ROS messages and the core's numpy arrays (docs/design.md, section 4).
 
 Parsers of incoming messages raise :class:`MessageError` with a one-line reason for anything
 malformed or non-finite, so that a node can count, warn (throttled) and carry on.
@@ -142,7 +142,7 @@ _NUMPY_OF_POINTFIELD = {PointField.FLOAT32: 'f4', PointField.FLOAT64: 'f8',
 
 def landmarks_msg(stamp: Time, ids: Sequence[int], ranges: Sequence[float],
                   bearings: Sequence[float]) -> PointCloud2:
-    """Return the ``sensors/landmarks`` PointCloud2, one point per landmark seen (DESIGN 4)."""
+    """Return the ``sensors/landmarks`` PointCloud2: one point per landmark seen (section 4)."""
     n = len(ids)
     data = np.zeros(n, dtype=_LANDMARK_DTYPE)
     r = np.asarray(ranges, dtype=float)

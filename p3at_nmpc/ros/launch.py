@@ -25,8 +25,8 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 import yaml
 
-from ..app.launcher import NodeGroup, NodeSpec, ros_environment
 from ..app import roster
+from ..app.launcher import NodeGroup, NodeSpec, ros_environment
 from ..app.params import add_system_arguments, default_params_file, route_overrides
 from ..config import ConfigError
 
@@ -38,7 +38,7 @@ STOP_ORDER = tuple(e.executable for role in roster.STOP_ORDER for e in roster.RO
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the options of ``p3at launch`` (DESIGN section 3)."""
+    """Add the options of ``p3at launch`` (docs/design.md, section 3)."""
     add_system_arguments(parser)
     parser.add_argument('--duration', type=float, default=60.0,
                         help='seconds to run once every node is up (default 60)')
@@ -185,6 +185,7 @@ def _run_for(duration: float, monitor: _Monitor, group: NodeGroup, controller: s
 
 
 def _report(bag_dir: Path, out: Path, args: argparse.Namespace) -> int:
+    from ..evaluation.metrics import format_value
     from ..report import report_bag  # matplotlib only when a report is asked for
     metrics = report_bag(bag_dir, out, namespace=args.namespace,
                          title=f'{args.estimator.upper()}-{args.controller.upper()} over DDS')
@@ -195,5 +196,5 @@ def _report(bag_dir: Path, out: Path, args: argparse.Namespace) -> int:
                 'stalled')
     for key in headline:
         if key in metrics:
-            print(f'    {key:26s} {metrics[key]}')
+            print(f'    {key:26s} {format_value(key, metrics[key])}')
     return 0

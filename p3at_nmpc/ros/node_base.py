@@ -209,7 +209,7 @@ class ConfiguredNode(Node):
 
 
 def _plain_text(value: Any) -> str:
-    """Return a diagnostic value as a plain decimal string (DESIGN section 4)."""
+    """Return a diagnostic value as a plain decimal string (docs/design.md, section 4)."""
     if isinstance(value, bool):
         return 'true' if value else 'false'
     if isinstance(value, float):

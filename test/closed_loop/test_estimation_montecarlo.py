@@ -4,7 +4,7 @@ Monte Carlo runs of the paper's scenario: EKF consistency, MHE vs EKF, robustnes
 Robustness: a restarted estimator whose prior is 9 sigma off, an absurd range, a kidnapped
 robot and an actuator fault (``docs/reliability.md``, O1 and O3).
 
-The scenario is the paper's as ``SharedConfig`` reads it (``notes/paper-reference.md``): the
+The scenario is the paper's as ``SharedConfig`` reads it (``docs/background.md``): the
 circle of radius 2 m at 0.5 m/s, landmarks at (+-4, +-4), Table I noise, the robot starting
 0.3 m / 0.2 rad off the prior.  The robot is driven by the reference's (vr, wr) open loop
 (``Feedforward``), so that every estimator of a seed sees the same wheels and sensors (common

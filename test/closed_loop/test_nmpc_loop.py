@@ -1,7 +1,5 @@
 """The NMPC in the loop of the nodes: tracking, obstacles on the path, faults, control rates."""
 
-import dataclasses
-
 import numpy as np
 from p3at_nmpc.app.params import default_params_file
 from p3at_nmpc.app.system import node_values, simulation

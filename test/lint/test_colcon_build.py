@@ -81,7 +81,8 @@ def workspace(tmp_path_factory) -> tuple[Path, dict[str, str]]:
 def test_build_uses_a_setuptools_colcon_supports():
     import setuptools
     assert int(setuptools.__version__.split('.')[0]) < 80, (
-        'colcon-core needs setuptools < 80 (notes/ros-toolchain.md G6)')
+        'colcon-core needs setuptools < 80 (with 80 and later its symlink install falls back '
+        'to a copy, silently)')
 
 
 @pytest.mark.parametrize('name', EXECUTABLES)

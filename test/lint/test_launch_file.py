@@ -6,7 +6,6 @@ test_colcon_build checks that it is installed into share/p3at_nmpc/launch).
 """
 
 import ast
-from pathlib import Path
 
 from p3at_nmpc.app.launcher import EXECUTABLES
 from support.paths import ROOT

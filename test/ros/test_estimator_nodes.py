@@ -10,7 +10,6 @@ hand: a robot far from the prior, an absurd range, a drive that does not move.
 
 from __future__ import annotations
 
-from pathlib import Path
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus

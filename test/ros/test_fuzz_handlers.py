@@ -63,10 +63,11 @@ from rclpy.parameter import Parameter
 from rclpy.serialization import serialize_message
 from rclpy.time import Time as RosTime
 from std_msgs.msg import String
-from support.fuzz_strategies import (BUDGETS, check_counters, check_diagnostics, check_estimate,
-                             cloud64, clouds, fuzz_until, Harness, imus, INPUTS, NS,
-                             odometries, Outputs, ros_session, Stamp, stamps, T0,
-                             twist_stampeds, twists, valid_heading, valid_landmarks, variant)
+from support.fuzz_strategies import (BUDGETS, check_counters, check_diagnostics,
+                                     check_estimate, cloud64, clouds, fuzz_until, Harness, imus,
+                                     INPUTS, NS, odometries, Outputs, ros_session, Stamp,
+                                     stamps, T0, twist_stampeds, twists, valid_heading,
+                                     valid_landmarks, variant)
 
 pytestmark = pytest.mark.ros
 
@@ -121,8 +122,8 @@ class PlantStep:
 
 def plant_counters(node: PlantNode) -> dict[str, int]:
     """Return the plant's counters."""
-    return {'cmd_vel_rejected': node.loop.cmd_vel_rejected, 'watchdog_stops': node.loop.watchdog_stops,
-            'collisions': node.plant.collisions}
+    return {'cmd_vel_rejected': node.loop.cmd_vel_rejected,
+            'watchdog_stops': node.loop.watchdog_stops, 'collisions': node.plant.collisions}
 
 
 @pytest.mark.parametrize('budget', BUDGETS)
@@ -144,7 +145,8 @@ def test_plant_cmd_vel(budget, plant):
                 lambda: f'held command {node.loop.command}, expected {expected}')
         h.advance(0.01)
         h.call('p3at_plant._tick', node._tick)
-        h.check(np.all(np.isfinite(node.loop.command)), lambda: f'held command {node.loop.command}')
+        h.check(np.all(np.isfinite(node.loop.command)),
+                lambda: f'held command {node.loop.command}')
         shared = node.config('shared')
         u = node.plant.clip(node.loop.command)
         h.check(shared.v_min <= u[0] <= shared.v_max and abs(u[1]) <= shared.w_max,
@@ -208,7 +210,8 @@ def estimator_steps(handler: str) -> st.SearchStrategy[EstimatorStep]:
 def estimator_counters(node: Any) -> dict[str, int]:
     """Return the estimator node's counters."""
     stats = node.estimator.stats
-    return {'messages_rejected': node.loop.messages_rejected, 'points_skipped': node.loop.points_skipped,
+    return {'messages_rejected': node.loop.messages_rejected,
+            'points_skipped': node.loop.points_skipped,
             'measurements_used': stats.measurements_used,
             'elements_skipped': stats.elements_skipped,
             'measurements_dropped': stats.measurements_dropped}

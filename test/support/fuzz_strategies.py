@@ -31,7 +31,6 @@ from dataclasses import dataclass
 from functools import lru_cache
 import math
 import os
-import pathlib
 import pickle
 import time
 from typing import Any, Callable, Iterator, Sequence
@@ -54,7 +53,6 @@ from rclpy.parameter import Parameter
 from rclpy.time import Time as RosTime
 from sensor_msgs.msg import Imu, PointCloud2, PointField
 from std_msgs.msg import Header
-from support.paths import CONFIG
 from support.paths import CONFIG
 
 __all__ = [

@@ -36,4 +36,3 @@ def iterate_rti(ocp: TrackingOcp, p: np.ndarray, w: np.ndarray, tol: float = 1e-
         if step < tol:
             return w
     raise AssertionError(f'the RTI did not converge (last step {step:.3g})')
-

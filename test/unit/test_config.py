@@ -2,7 +2,7 @@
 Tests of the configuration schema: validation, one-line messages, relations, descriptions.
 
 A bad value must be refused with one line that names the parameter and its allowed range,
-because that line is all a node prints before it exits (DESIGN section 5).
+because that line is all a node prints before it exits (docs/design.md, section 5).
 """
 
 import dataclasses

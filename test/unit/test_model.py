@@ -1,5 +1,5 @@
 """
-Tests of the kinematic, error, measurement and noise models (DESIGN section 2).
+Tests of the kinematic, error, measurement and noise models (docs/design.md, section 2).
 
 Every model function is checked against an independent statement of its equation: the
 error state (3) against its rotation-matrix definition, the error dynamics (4) against finite

@@ -1,8 +1,8 @@
 """Tests of the circular obstacles, their clearance and the avoidance constraint (18)-(19)."""
 
+import casadi as ca
 from hypothesis import given, settings
 from hypothesis import strategies as st
-import casadi as ca
 import numpy as np
 from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.obstacles import (clearance, constraint_19, Obstacle, obstacles_from_config,

@@ -1,5 +1,5 @@
 """
-Tests of the reference trajectories (17) and of the start conditions in DESIGN section 5.
+Tests of the reference trajectories (17) and of the start conditions in docs/design.md, section 5.
 
 The derivatives every trajectory reports are checked against central finite differences of
 its own positions, and ``vr, wr, thr`` against (17) evaluated on those finite differences, so

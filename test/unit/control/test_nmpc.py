@@ -4,7 +4,6 @@ import numpy as np
 from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.control.nmpc import NmpcConfig, NmpcController
 from p3at_nmpc.interfaces import Controller
-import pytest
 
 VM = NmpcConfig(codegen=False)
 

@@ -17,14 +17,14 @@ OBSTACLE = Obstacle(1.0, 0.0, 0.3, 0.1)  # inflated radius 0.33, back-off 3 cm
 def test_a_command_clear_of_every_obstacle_passes_unchanged():
     check = SafetyCheck(0.3, (OBSTACLE,))
     u = np.array([0.5, 0.0])
-    out, change = check.filter(np.array([0.0, 0.0, np.pi / 2]), u)  # driving away from it
+    out, change = check.check(np.array([0.0, 0.0, np.pi / 2]), u)  # driving away from it
     assert change is None and out is u
 
 
 def test_a_command_into_an_obstacle_is_slowed_keeping_its_turn():
     check = SafetyCheck(0.3, (OBSTACLE,))
     pose = np.array([0.5, 0.0, 0.0])  # 0.17 m before the inflated circle, heading at it
-    out, change = check.filter(pose, np.array([1.0, 0.3]))
+    out, change = check.check(pose, np.array([1.0, 0.3]))
     assert change is not None and change.index == 0 and change.obstacle == OBSTACLE
     assert out[1] == 0.3 and 0.0 <= out[0] < 1.0
     assert out[0] == pytest.approx(change.scale)
@@ -34,13 +34,13 @@ def test_a_command_into_an_obstacle_is_slowed_keeping_its_turn():
 
 def test_turning_on_the_spot_always_passes():
     check = SafetyCheck(1.0, (OBSTACLE,))
-    out, _ = check.filter(np.array([0.69, 0.0, 0.0]), np.array([2.0, 0.0]))
+    out, _ = check.check(np.array([0.69, 0.0, 0.0]), np.array([2.0, 0.0]))
     assert out[0] == 0.0  # at the inflated circle, heading in: it may only turn
 
 
 def test_off_when_the_lookahead_is_zero():
-    out, change = SafetyCheck(0.0, (OBSTACLE,)).filter(np.array([0.69, 0.0, 0.0]),
-                                                       np.array([2.0, 0.0]))
+    off = SafetyCheck(0.0, (OBSTACLE,))
+    out, change = off.check(np.array([0.69, 0.0, 0.0]), np.array([2.0, 0.0]))
     assert change is None and out[0] == 2.0
 
 
@@ -52,7 +52,7 @@ def test_no_command_that_passes_goes_deeper_than_allowed(x, y, theta, v, w, look
     # tolerance of the inflated circle, or no deeper than the robot already is.
     check = SafetyCheck(lookahead, (OBSTACLE,))
     pose = np.array([x, y, theta])
-    out, _ = check.filter(pose, np.array([v, w]))
+    out, _ = check.check(pose, np.array([v, w]))
     assert out[1] == w and abs(out[0]) <= abs(v)
     allowed = max(float(penetration(pose[:2], (OBSTACLE,))[0]), 0.25 * OBSTACLE.backoff)
     tau = np.linspace(0.0, lookahead, 2001)[1:]

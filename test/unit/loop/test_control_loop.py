@@ -54,6 +54,7 @@ def test_without_estimates_it_commands_zero_and_says_why(nmpc):
 def test_stale_odometry_stops_the_robot_and_the_reference_waits(nmpc):
     for _ in range(20):
         assert nmpc.step().info.status == 'ok'
+    last = None
     for _ in range(15):  # 1.5 s without odometry: it drives on odom_timeout, then stops
         tick = nmpc.step(estimate=False)
         last = tick.reference if tick.reference is not None else last

@@ -16,7 +16,7 @@ LANDMARKS = np.column_stack([SHARED.landmarks_x, SHARED.landmarks_y])
 
 
 def sample(pose=POSE):
-    """The noise-free heading and landmarks of ``pose``."""
+    """Return the noise-free heading and landmarks of ``pose``."""
     rb = landmark_measurement_np(pose, LANDMARKS)
     return pose[2], (np.arange(len(LANDMARKS)), rb[:, 0], rb[:, 1])
 

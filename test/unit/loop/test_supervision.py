@@ -24,10 +24,10 @@ def test_the_trajectory_clock_can_be_set_forwards_and_back():
     clock = TrajectoryClock()
     clock.start(100.0)
     clock.hold(101.0)
-    clock.set(105.0, 0.25)  # back, and running
+    clock.jump(105.0, 0.25)  # back, and running
     assert not clock.holding and clock.time(105.0) == pytest.approx(0.25)
     assert clock.time(106.0) == pytest.approx(1.25)
-    clock.set(106.0, 40.0)
+    clock.jump(106.0, 40.0)
     assert clock.run(107.0) == pytest.approx(41.0)
 
 

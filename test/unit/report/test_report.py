@@ -1,8 +1,9 @@
 """
 Runs rebuilt from bags, and the report of a run (figures, metrics.json, metrics.md).
 
-The bags are written here with ``rosbags``' own writer and serializer (a test fixture), from
-a synthetic run whose every value is known, as the nodes would publish it (DESIGN section 4).
+The bags are written here with ``rosbags``' own writer and serializer (a test fixture), from a
+synthetic run whose every value is known, as the nodes would publish it (docs/design.md,
+section 4).
 """
 
 import json
