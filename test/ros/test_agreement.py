@@ -110,9 +110,10 @@ def test_in_process_and_dds_agree_and_nothing_collides(tmp_path, codegen, scenar
               f'{sum(m.collisions for m in dds[c])} of {len(dds[c])} runs |')
         path_sim, path_dds, clear_sim, clear_dds = row
         relative, floor = PATH_TOLERANCE
-        assert abs(path_dds - path_sim) <= max(relative * path_sim, floor), (c, row)
+        seeds = (c, _each(sim[c]), _each(dds[c]))
+        assert abs(path_dds - path_sim) <= max(relative * path_sim, floor), seeds
         if math.isfinite(clear_sim):
-            assert abs(clear_dds - clear_sim) <= CLEARANCE_TOLERANCE, (c, row)
+            assert abs(clear_dds - clear_sim) <= CLEARANCE_TOLERANCE, seeds
     for c in CONTROLLERS:
         assert all(m.collisions == 0 and m.min_clearance_m > 0.0 for m in dds[c]), (
             c, [m.min_clearance_m for m in dds[c]])
@@ -120,6 +121,11 @@ def test_in_process_and_dds_agree_and_nothing_collides(tmp_path, codegen, scenar
 
 def _mean(metrics: list[Metrics], name: str) -> float:
     return float(np.mean([getattr(m, name) for m in metrics]))
+
+
+def _each(metrics: list[Metrics]) -> list[tuple[float, float]]:
+    """Return (path RMS, minimum clearance) of every run, for a failure's message."""
+    return [(round(m.path_rms_m, 4), round(m.min_clearance_m, 4)) for m in metrics]
 
 
 def _pm(metrics: list[Metrics], name: str) -> str:
