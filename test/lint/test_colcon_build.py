@@ -14,12 +14,13 @@ import shutil
 import subprocess
 import sys
 
+from p3at_nmpc.app import roster
 import pytest
 from support.paths import ROOT as PACKAGE_ROOT
 
 PACKAGE = 'p3at_nmpc'
-EXECUTABLES = ('plant_node', 'ekf_node', 'mhe_node', 'nmpc_node', 'dfl_node', 'recorder_node',
-               'p3at')
+#: The console scripts: one per node of the roster, and the ``p3at`` command.
+EXECUTABLES = tuple(e.executable for e in roster.ROSTER) + (roster.CLI[0],)
 COPIED_FILES = ('package.xml', 'setup.py', 'setup.cfg')
 COPIED_DIRS = ('resource', 'config', 'launch', PACKAGE)
 IGNORED = shutil.ignore_patterns('__pycache__', '*.pyc', '*.egg-info', '.*')
