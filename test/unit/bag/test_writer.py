@@ -1,161 +1,57 @@
 """
 The bag writer, checked through two readers that share none of its code.
 
-A bag of real CDR messages (serialized by rclpy) is read back with ``rosbags`` (the
-project's reader, :func:`p3at_nmpc.bag.reader.read_bag`) and with ``mcap`` +
-``mcap_ros2``; every field of every message must survive, the metadata must carry every field
-Jazzy's reader needs, and the stored definitions must mean what ``rosbags``' Jazzy type store
-means.
+A bag of real CDR messages (serialized by rclpy, :mod:`support.bag_samples`) is read back
+with ``mcap`` + ``mcap_ros2`` (and, in test_reader, with ``rosbags``); every field of every
+message must survive, the channels and the metadata must carry every field Jazzy's reader
+needs, and a flush must put every message so far into the file.
 """
 
+import io
 import os
-import struct
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist
+from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
-from nav_msgs.msg import Odometry
 from p3at_nmpc.bag.metadata import TopicInfo
-from p3at_nmpc.bag.msgdefs import message_definition, MessageDefinitionError
-from p3at_nmpc.bag.qos import dump_qos_profiles, INFINITE_NS, parse_qos_profiles, QosProfile
-from p3at_nmpc.bag.reader import BagReadError, read_bag
-from p3at_nmpc.bag.writer import BagWriter
+from p3at_nmpc.bag.msgdefs import message_definition
+from p3at_nmpc.bag.qos import parse_qos_profiles
+from p3at_nmpc.bag.reader import read_bag
+from p3at_nmpc.bag.writer import BagWriter, mcap_file_name
 import pytest
 from rclpy.serialization import serialize_message
-from rosbags.typesys import get_types_from_msg, get_typestore, Stores
-from sensor_msgs.msg import PointCloud2, PointField
+from support.bag_samples import assert_same, N, QOS, T0, TYPES, write_sample_bag
 import yaml
 
-T0 = 1_700_000_000_000_000_000
-N = 40
-TYPES = {
-    '/cmd_vel': 'geometry_msgs/msg/Twist',
-    '/ground_truth/odom': 'nav_msgs/msg/Odometry',
-    '/sensors/landmarks': 'sensor_msgs/msg/PointCloud2',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-}
-QOS = {
-    '/cmd_vel': (QosProfile(depth=10),),
-    '/ground_truth/odom': (QosProfile(), QosProfile(history='unknown', depth=0)),
-    '/sensors/landmarks': (QosProfile(reliability='best_effort', depth=5),),
-    '/diagnostics': (QosProfile(durability='transient_local', deadline=1_500_000_000),),
-}
-
-
-def _twist(i):
-    msg = Twist()
-    msg.linear.x = 0.01 * i
-    msg.angular.z = -0.5 + 1e-3 * i
-    return msg
-
-
-def _odometry(i):
-    msg = Odometry()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = 100 + i, 250_000 * i
-    msg.header.frame_id = 'odom'
-    msg.child_frame_id = 'base_link'
-    msg.pose.pose.position.x = 2.0 + i / 7
-    msg.pose.pose.orientation.z = 0.1 * (i % 10)
-    msg.pose.covariance[0] = 1e-3 * i
-    msg.pose.covariance[35] = 0.5
-    msg.twist.twist.linear.x = 0.5
-    return msg
-
-
-def _landmarks(i):
-    names = ('x', 'y', 'z', 'range', 'bearing')
-    msg = PointCloud2()
-    msg.header.frame_id = 'base_link'
-    msg.fields = [PointField(name=n, offset=4 * k, datatype=PointField.FLOAT32, count=1)
-                  for k, n in enumerate(names)]
-    msg.fields.append(PointField(name='id', offset=20, datatype=PointField.UINT32, count=1))
-    points = i % 4 + 1
-    msg.height, msg.width, msg.point_step = 1, points, 24
-    msg.row_step = 24 * points
-    msg.is_dense = True
-    msg.data = b''.join(struct.pack('<5fI', 1.0 * k, -1.0 * k, 0.0, 1.5 * k, 0.1 * i, k)
-                        for k in range(points))
-    return msg
-
-
-def _diagnostics(i):
-    status = DiagnosticStatus(level=bytes([i % 3]), name=f'nmpc_controller: solver {i}',
-                              message='ok', hardware_id='p3at')
-    status.values = [KeyValue(key='solve_time_ms', value=f'{0.1 * i:.3f}'),
-                     KeyValue(key='status', value='Solve_Succeeded')]
-    msg = DiagnosticArray(status=[status, DiagnosticStatus(name='second')])
-    msg.header.stamp.sec = i
-    return msg
-
-
-MAKERS = {'/cmd_vel': _twist, '/ground_truth/odom': _odometry,
-          '/sensors/landmarks': _landmarks, '/diagnostics': _diagnostics}
-
-
-def _scalar(value):
-    if isinstance(value, (bytes, bytearray)) and len(value) == 1:  # a ROS 'byte'
-        return value[0]
-    return value.item() if hasattr(value, 'item') else value
-
-
-def assert_same(expected, actual, where='msg'):
-    """Assert that a decoded message has every field value of the rclpy original."""
-    for name, field_type in expected.get_fields_and_field_types().items():
-        want, got, here = getattr(expected, name), getattr(actual, name), f'{where}.{name}'
-        if hasattr(want, 'get_fields_and_field_types'):
-            assert_same(want, got, here)
-        elif field_type.startswith('sequence<') or field_type.endswith(']'):
-            want, got = list(want), list(got)
-            assert len(want) == len(got), here
-            for k, (w, g) in enumerate(zip(want, got)):
-                if hasattr(w, 'get_fields_and_field_types'):
-                    assert_same(w, g, f'{here}[{k}]')
-                else:
-                    assert _scalar(w) == _scalar(g), f'{here}[{k}]'
-        else:
-            assert _scalar(want) == _scalar(got), here
+TWIST = message_definition('geometry_msgs/msg/Twist')
 
 
 @pytest.fixture(scope='module')
 def bag(tmp_path_factory):
-    """Write a bag of N messages per topic (interleaved); return (dir, written, metadata)."""
+    """Write the sample bag; return (dir, written, metadata)."""
     bag_dir = tmp_path_factory.mktemp('bags') / 'run1'
-    written = {topic: [] for topic in TYPES}
-    with BagWriter(bag_dir) as writer:
-        for topic, type_name in TYPES.items():
-            writer.add_topic(TopicInfo(topic, message_definition(type_name), QOS[topic]))
-        for i in range(N):
-            for k, (topic, make) in enumerate(MAKERS.items()):
-                msg, t = make(i), T0 + i * 10_000_000 + k
-                writer.write(topic, t, serialize_message(msg), publish_time_ns=t - 5,
-                             sequence=i)
-                written[topic].append((t, msg))
-            if i % 10 == 9:
-                writer.flush()
-    metadata = writer.close()  # closing twice is harmless
+    written, metadata = write_sample_bag(bag_dir)
     return bag_dir, written, metadata
+
+
+def _twist_bytes(v: float) -> bytes:
+    msg = Twist()
+    msg.linear.x = v
+    return serialize_message(msg)
+
+
+def _messages(path):
+    with open(path, 'rb') as f:
+        return [(channel.topic, message) for _, channel, message in
+                make_reader(f).iter_messages(log_time_order=False)]
 
 
 def test_layout_is_a_rosbag2_directory(bag):
     bag_dir, _, _ = bag
     assert sorted(os.listdir(bag_dir)) == ['metadata.yaml', 'run1_0.mcap']
-
-
-def test_rosbags_reads_every_message_and_field(bag):
-    bag_dir, written, _ = bag
-    read = read_bag(bag_dir)
-    assert {t: len(m) for t, m in read.items()} == {t: N for t in TYPES}
-    for topic, messages in written.items():
-        for (t_want, want), (t_got, got) in zip(messages, read[topic]):
-            assert t_got == t_want
-            assert_same(want, got, topic)
-
-
-def test_read_bag_selects_topics(bag):
-    bag_dir, _, _ = bag
-    assert list(read_bag(bag_dir, topics=['/cmd_vel'])) == ['/cmd_vel']
-    assert read_bag(bag_dir, topics=['/nothing']) == {}
 
 
 def test_mcap_ros2_reads_every_message_and_field(bag):
@@ -247,37 +143,6 @@ def test_rosbag2_metadata_record_matches_metadata_yaml(bag):
     assert yaml.safe_load(records[0].metadata['serialized_metadata']) == returned
 
 
-@pytest.mark.parametrize('type_name', sorted(set(TYPES.values())))
-def test_definition_means_what_rosbags_jazzy_store_means(type_name):
-    definition = message_definition(type_name)
-    jazzy = get_typestore(Stores.ROS2_JAZZY)
-    ours = get_typestore(Stores.EMPTY)
-    ours.register(get_types_from_msg(definition.text, type_name))
-    assert definition.type_hash == jazzy.hash_rihs01(type_name) == ours.hash_rihs01(type_name)
-    assert (ours.generate_msgdef(type_name, ros_version=2)
-            == jazzy.generate_msgdef(type_name, ros_version=2))
-    assert definition.text.count('\nMSG: ') == len(set(definition.text.split('\nMSG: ')[1:]))
-
-
-def test_definition_lists_each_dependency_once_in_rosbag2_order():
-    text = message_definition('nav_msgs/msg/Odometry').text
-    deps = [block.split('\n', 1)[0] for block in text.split('=' * 80 + '\nMSG: ')[1:]]
-    assert deps == ['geometry_msgs/PoseWithCovariance', 'geometry_msgs/Pose',
-                    'geometry_msgs/Point', 'geometry_msgs/Quaternion',
-                    'geometry_msgs/TwistWithCovariance', 'geometry_msgs/Twist',
-                    'geometry_msgs/Vector3', 'std_msgs/Header', 'builtin_interfaces/Time']
-
-
-@pytest.mark.parametrize('type_name, words', [
-    ('geometry_msgs/Twist', 'not a message type name'),
-    ('no_such_msgs/msg/Thing', "package 'no_such_msgs' not found"),
-    ('geometry_msgs/msg/NoSuchType', 'cannot read message definition'),
-])
-def test_unknown_types_give_a_clear_error(type_name, words):
-    with pytest.raises(MessageDefinitionError, match=words):
-        message_definition(type_name)
-
-
 def test_writer_refuses_bad_use(tmp_path):
     (tmp_path / 'full').mkdir()
     (tmp_path / 'full' / 'x').write_text('')
@@ -304,19 +169,72 @@ def test_empty_bag_is_valid(tmp_path):
     assert (meta['message_count'], meta['starting_time']['nanoseconds_since_epoch']) == (0, 0)
 
 
-def test_qos_profiles_round_trip_and_refuse_unknown_words():
-    profiles = (QosProfile(), QosProfile('keep_all', 0, 'best_effort', 'transient_local',
-                                         1, 2, 'manual_by_topic', INFINITE_NS, True))
-    text = dump_qos_profiles(profiles)
-    assert parse_qos_profiles(text) == profiles
-    assert text.startswith('- history: keep_last\n  depth: 10\n  reliability: reliable\n')
-    assert '  lifespan:\n    sec: 9223372036\n    nsec: 854775807\n' in text
-    with pytest.raises(ValueError, match='reliability'):
-        QosProfile(reliability='sometimes')
-    with pytest.raises(ValueError, match='lacks'):
-        parse_qos_profiles('- {history: keep_last}')
+def test_the_file_is_named_as_rosbag2_names_it():
+    assert mcap_file_name('/data/run7') == 'run7_0.mcap'
+    assert mcap_file_name('/data/run7/') == 'run7_0.mcap'
+    assert mcap_file_name('relative/x') == 'x_0.mcap'
 
 
-def test_read_bag_reports_a_missing_bag(tmp_path):
-    with pytest.raises(BagReadError, match='cannot read bag'):
-        read_bag(tmp_path / 'missing')
+def test_a_flush_hands_every_message_so_far_to_the_file(tmp_path):
+    writer = BagWriter(tmp_path / 'b')
+    writer.add_topic(TopicInfo('/a', TWIST))
+    assert writer.flush() is False  # nothing new: no chunk written
+    empty = writer.bytes_written
+    for i in range(3):
+        writer.write('/a', T0 + i, _twist_bytes(i))
+    assert writer.flush() is True and writer.flush() is False
+    assert writer.flush_count == 1 and writer.bytes_written > empty
+    image = (tmp_path / 'b' / 'b_0.mcap').read_bytes()
+    assert len(image) == writer.bytes_written
+    writer.write('/a', T0 + 9, _twist_bytes(9.0))  # not flushed: not in the file yet
+    assert (tmp_path / 'b' / 'b_0.mcap').read_bytes() == image
+    # what a kill leaves now holds the three flushed messages, in whole chunks
+    records = StreamReader(io.BytesIO(image), validate_crcs=True).records
+    found = []
+    with pytest.raises(EndOfFile):
+        for record in records:
+            if isinstance(record, Message):
+                found.append(record.log_time)
+    assert found == [T0, T0 + 1, T0 + 2]
+    assert not (tmp_path / 'b' / 'metadata.yaml').exists()  # written at close only
+    assert writer.close()['message_count'] == 4
+    assert (tmp_path / 'b' / 'metadata.yaml').is_file()
+
+
+def test_counts_times_and_metadata_follow_the_messages_written(tmp_path):
+    writer = BagWriter(tmp_path / 'b')
+    writer.add_topic(TopicInfo('/a', TWIST))
+    writer.add_topic(TopicInfo('/b', TWIST))
+    for t in (T0 + 50, T0 + 10, T0 + 30):  # out of log-time order
+        writer.write('/a', t, _twist_bytes(0.0))
+    writer.write('/b', T0 + 20, _twist_bytes(0.0))
+    assert writer.counts == {'/a': 3, '/b': 1} and writer.message_count == 4
+    meta = writer.close()
+    assert meta['starting_time'] == {'nanoseconds_since_epoch': T0 + 10}
+    assert meta['duration'] == {'nanoseconds': 40}
+    assert [e['message_count'] for e in meta['topics_with_message_count']] == [3, 1]
+
+
+def test_a_publish_time_mcap_cannot_hold_becomes_the_log_time(tmp_path):
+    with BagWriter(tmp_path / 'b') as writer:
+        writer.add_topic(TopicInfo('/a', TWIST))
+        writer.write('/a', T0, _twist_bytes(1.0), publish_time_ns=-3)
+        writer.write('/a', T0 + 1, _twist_bytes(2.0), publish_time_ns=2**64)
+        writer.write('/a', T0 + 2, _twist_bytes(3.0), publish_time_ns=T0 - 7,
+                     sequence=2**32 + 5)
+        with pytest.raises(ValueError, match='negative'):
+            writer.write('/a', -1, _twist_bytes(4.0))
+    messages = [m for _, m in _messages(tmp_path / 'b' / 'b_0.mcap')]
+    assert [m.publish_time for m in messages] == [T0, T0 + 1, T0 - 7]
+    assert [m.sequence for m in messages] == [0, 0, 5]  # the sequence wraps at 32 bits
+    assert writer.message_count == 3  # the refused message is not counted
+
+
+def test_a_type_is_stored_once_however_many_topics_carry_it(tmp_path):
+    with BagWriter(tmp_path / 'b') as writer:
+        for name in ('/a', '/b', '/c'):
+            writer.add_topic(TopicInfo(name, TWIST))
+    with open(tmp_path / 'b' / 'b_0.mcap', 'rb') as f:
+        summary = make_reader(f).get_summary()
+    assert len(summary.schemas) == 1 and len(summary.channels) == 3
+    assert [t.name for t in writer.topics] == ['/a', '/b', '/c']
