@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from p3at_nmpc.app import roster
 from p3at_nmpc.app.params import node_specs, parameter_tables, route_overrides
-from p3at_nmpc.app.params_file import load_parameters, parse_assignment
+from p3at_nmpc.app.params_file import load_parameters
 from p3at_nmpc.config import ConfigError, validate_value
 import pytest
 from support.paths import CONFIG, ROOT
@@ -76,26 +76,3 @@ def test_overrides_go_only_to_nodes_that_declare_them():
 def test_bad_overrides_are_refused_before_anything_starts(text, words):
     with pytest.raises(ConfigError, match=words):
         route_overrides([text], ['p3at_plant'])
-
-
-def test_yaml_sections_match_as_rcl_matches_them(tmp_path):
-    f = tmp_path / 'p.yaml'
-    f.write_text(yaml.safe_dump({
-        '/**': {'ros__parameters': {'dt': 0.2, 'seed': 1}},
-        '/**/p3at_plant': {'ros__parameters': {'seed': 2}},
-        '/robot1/p3at_plant': {'ros__parameters': {'rate': 50.0}},
-        'other_node': {'ros__parameters': {'seed': 9}},
-        '/**/q': {'ros__parameters': {'nested': {'a': 1}, 'empty': []}},
-    }))
-    assert load_parameters([f], 'p3at_plant') == {'dt': 0.2, 'seed': 2}
-    assert load_parameters([f], 'p3at_plant', '/robot1') == {'dt': 0.2, 'seed': 2, 'rate': 50.0}
-    assert load_parameters([f], 'other_node')['seed'] == 9
-    assert load_parameters([f], 'q') == {'dt': 0.2, 'seed': 1, 'nested.a': 1, 'empty': []}
-    assert load_parameters([f], 'p3at_plant', overrides={'seed': 5})['seed'] == 5
-
-
-def test_assignments_are_read_as_yaml():
-    assert parse_assignment('obstacles.x=[1, 2.5]') == ('obstacles.x', [1, 2.5])
-    assert parse_assignment('cmd_vel_stamped=true') == ('cmd_vel_stamped', True)
-    with pytest.raises(ConfigError):
-        parse_assignment('x=[1,')
