@@ -1,9 +1,10 @@
 """
 The comparison of cases over seeds, run with stand-in estimators and controllers.
 
-The true state stands in for both estimators; ``Feedforward`` for DFL and a slower
-feed-forward for NMPC, so that two controllers give two different true paths from the same
-noise.  The real four cases run in ``test_compare_cases.py``.
+The stand-ins are :mod:`support.standins`; here the comparisons run in parallel worker
+processes and in series.  The comparison's own rules (scenarios, values, failures) are
+tested in ``test/unit/evaluation/test_compare.py``; the real four cases run in
+``test_compare_cases.py``.
 """
 
 import io
@@ -11,17 +12,12 @@ import json
 import math
 
 import numpy as np
-from p3at_nmpc.app.params import default_params_file
-from p3at_nmpc.config import ConfigError, from_values, SharedConfig
-from p3at_nmpc.evaluation.compare import (Case, node_values, PAPER_CASES, run_comparison,
-                                          Scenario, SCENARIOS, write_comparison)
+from p3at_nmpc.evaluation.compare import PAPER_CASES, run_comparison, write_comparison
 from p3at_nmpc.evaluation.metrics import ALL_COLUMNS
-from p3at_nmpc.loop.simulation import Feedforward, Simulation
-from p3at_nmpc.plant import PlantConfig
 from p3at_nmpc.report.figures import FIGURES
-from p3at_nmpc.trajectory import make_trajectory
 import pytest
 from scipy import stats
+from support.standins import standin_builder
 
 DURATION = 14.0
 PNG = b'\x89PNG\r\n\x1a\n'
@@ -32,29 +28,6 @@ TIMING = ('compute_mean_ms', 'compute_p99_ms', 'compute_max_ms', 'update_mean_ms
 def untimed(metrics):
     """Return the figures that do not depend on the machine's speed."""
     return {k: v for k, v in metrics.to_dict().items() if k not in TIMING}
-
-
-class SlowFeedforward(Feedforward):
-    """Feedforward at 90 % of the reference controls: another controller."""
-
-    def compute(self, x_hat, t):
-        u, info = super().compute(x_hat, t)
-        return 0.9 * u, info
-
-
-def standin_builder(case, values, duration):
-    """Build stand-ins: the true state, and (slow) feedforward for nmpc."""
-    shared = from_values(SharedConfig, values['p3at_plant'])
-    trajectory = make_trajectory(shared)
-    controller = SlowFeedforward(trajectory) if case.controller == 'nmpc' else \
-        Feedforward(trajectory)
-    return Simulation(shared, controller, duration=duration,
-                      plant_config=from_values(PlantConfig, values['p3at_plant']))
-
-
-def failing_builder(case, values, duration):
-    """Fail as a builder with a bad parameter would."""
-    raise ValueError('no such controller')
 
 
 @pytest.fixture(scope='module')
@@ -111,33 +84,3 @@ def test_parallel_equals_serial_and_json_has_intervals(parallel, tmp_path):
     for case in cases:
         for name in FIGURES:
             assert (tmp_path / 'cases' / case.label / name).read_bytes().startswith(PNG)
-
-
-def test_free_space_scenario_has_no_obstacle():
-    path = default_params_file()
-    values = node_values(SCENARIOS['free_space'], [path], ['p3at_plant'], 5)['p3at_plant']
-    shared = from_values(SharedConfig, values)
-    assert shared.obstacles_x == () and shared.seed == 5
-    comparison = run_comparison('free_space', 2, cases=[Case('ff', 'ekf', 'dfl')],
-                                builder=standin_builder, duration=DURATION, workers=1,
-                                progress=None)
-    assert comparison.world.obstacles == ()
-    summary = comparison.to_dict()['cases'][0]['summary']['min_clearance_m']
-    assert summary['mean'] is None  # inf: no obstacle, written as null
-
-
-def test_bad_scenarios_and_builders_fail_loudly():
-    with pytest.raises(ConfigError, match="unknown scenario 'nope'"):
-        run_comparison('nope', 1, builder=standin_builder, progress=None)
-    typo = Scenario('typo', 'a misspelt parameter', {'nmpc_controller': {'horizon': 1.0}})
-    with pytest.raises(ConfigError, match="nmpc_controller has no parameter 'horizon'"):
-        run_comparison(typo, 1, builder=standin_builder, progress=None, workers=1)
-    local = Scenario('local', 'a plant parameter as shared', {'/**': {'rate': 50.0}})
-    with pytest.raises(ConfigError, match="/\\*\\* has no parameter 'rate'"):
-        node_values(local, [default_params_file()], ['p3at_plant'], 1)
-    short = node_values(SCENARIOS['paper_short_horizon'], [default_params_file()],
-                        ['nmpc_controller'], 1)['nmpc_controller']
-    assert (short['horizon_steps'], short['horizon_dt'], short['dt']) == (10, 0.1, 0.1)
-    with pytest.raises(ValueError, match='no such controller') as err:
-        run_comparison('paper', 1, builder=failing_builder, duration=1.0, progress=None)
-    assert any('seed 1' in note for note in err.value.__notes__)
