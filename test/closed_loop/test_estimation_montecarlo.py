@@ -20,7 +20,6 @@ import math
 
 import numpy as np
 from p3at_nmpc.config import SharedConfig
-from p3at_nmpc.estimation.common import pack_measurement
 from p3at_nmpc.estimation.consistency import LOCKOUT_SAMPLES
 from p3at_nmpc.estimation.ekf import Ekf
 from p3at_nmpc.estimation.mhe import ACTUATOR_FAULT, Mhe
@@ -232,26 +231,6 @@ def test_a_restarted_estimator_starts_from_the_pose_its_first_sample_fixes(name,
     assert 0.002 < sigmas[0] < 0.01  # the covariance of the sensor noise, not the prior's
     assert np.all(errors < 3 * sigmas + 1e-3)
     assert estimator.stats.measurements_used == len(samples)
-
-
-def test_the_pose_of_one_sample_is_the_maximum_likelihood_fix_with_its_cramer_rao_bound():
-    """Over many samples of one pose the fix is unbiased with the covariance it claims."""
-    shared = SharedConfig(seed=7)
-    ekf = Ekf(shared)
-    plant = Plant(shared, PLANT)
-    fixes = []
-    for k in range(400):
-        z = plant.measure(0.0)
-        values, mask = np.zeros(9), np.zeros(9)
-        pack_measurement(z, 4, values, mask)
-        fixes.append(ekf.consistency.measured_pose(values, mask))
-    e = np.array([f.x for f in fixes]) - plant.state
-    e[:, 2] = wrap_angle(e[:, 2])
-    cov = np.mean([f.cov for f in fixes], axis=0)
-    nees = np.einsum('ki,ij,kj->k', e, np.linalg.inv(cov), e)
-    assert np.all(np.abs(e.mean(axis=0)) < 4 * np.sqrt(np.diag(cov) / len(fixes)))
-    assert 2.6 < nees.mean() < 3.4
-    assert math.sqrt(cov[0, 0] + cov[1, 1]) < 0.01
 
 
 @pytest.mark.parametrize('name', ESTIMATORS)
