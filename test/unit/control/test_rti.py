@@ -3,6 +3,7 @@
 import numpy as np
 from p3at_nmpc.control.converged import ConvergedSolver
 from p3at_nmpc.control.ocp import OcpSpec, TrackingOcp
+from p3at_nmpc.control.rti import build_rti
 import pytest
 from support.ocp_cases import iterate_rti, PAPER, scenario
 
@@ -35,3 +36,17 @@ def test_rti_iterated_to_convergence_equals_ipopt(v_max):
     assert min(margin.min(), mid_margin.min()) < 1e-7  # and is active: the test exercises it
     if v_max < 0.5:
         assert U[:, 0].max() > v_max - 1e-7  # the bound is active
+
+
+def test_one_step_from_the_solution_stays_there():
+    # at a KKT point of the OCP the Gauss-Newton step is zero: the solution is a fixed point
+    ocp = TrackingOcp(PAPER)
+    p, guess = scenario(PAPER, -1.85)
+    solution, status, _ = ConvergedSolver(ocp, 'ipopt', tol=1e-12).solve(p, guess)
+    assert status == 'ok'
+    rti = build_rti(ocp)
+    assert (rti.nnz_in(0), rti.nnz_out(0)) == (ocp.n_p + ocp.n_w, ocp.n_w)
+    step = np.asarray(rti(np.concatenate([p, solution]))).ravel() - solution
+    assert np.abs(step).max() < 1e-6
+    first = np.asarray(rti(np.concatenate([p, guess]))).ravel() - guess
+    assert np.abs(first).max() > 1e-2  # from the reference guess it does move
