@@ -109,8 +109,8 @@ def _closest(pose: np.ndarray, speeds: np.ndarray, w: float, lookahead: float,
     if abs(w) <= 1e-9:
         c, s = math.cos(theta), math.sin(theta)
         along = (ox - x) * c + (oy - y) * s  # (n,)
-        tau = np.clip(np.where(v != 0.0, along / np.where(v != 0.0, v, 1.0), 0.0), 0.0,
-                      lookahead)
+        moving = np.abs(v) > 1e-12  # slower, it covers nothing in any lookahead
+        tau = np.clip(np.where(moving, along / np.where(moving, v, 1.0), 0.0), 0.0, lookahead)
         px, py = x + v * tau * c, y + v * tau * s
         return np.hypot(px - ox, py - oy), tau
     k = v / w  # (S, 1): signed radius; the arc is C + k (sin phi, -cos phi), phi = theta + w t
