@@ -16,6 +16,9 @@ same controller object; a node only converts messages and calls it:
 
 At a tick:
 
+0. **Held?** While a hold is set (:meth:`ControlLoop.hold`: the e-stop is engaged, another
+   node publishes on ``cmd_vel``) the command is zero and the trajectory clock stands still,
+   so that the mission resumes where the robot stopped once the hold is lifted.
 1. **Fresh odometry?** None yet, or none received for ``odom_timeout`` seconds: the command
    is zero and the trajectory clock stands still (:mod:`.supervision`).  So does a tick
    that comes after the loop missed its ticks for that long (a frozen process: the robot's
@@ -39,18 +42,19 @@ goes unseen between two), ``deadline_misses`` (steps whose compute took longer t
 obstacles, ``estimate_clearance_m`` (the least clearance of the estimate since the last
 publication; negative: inside an obstacle).  The level is the worst that applies:
 
-- ERROR: since the last publication, the estimate was inside an obstacle (clearance < 0); or
-  it was inside an inflated obstacle whose slack of (19) exceeded what the back-off absorbs
+- ERROR: a hold that is an error (another publisher on ``cmd_vel``); since the last
+  publication, the estimate was inside an obstacle (clearance < 0); or it was inside an
+  inflated obstacle whose slack of (19) exceeded what the back-off absorbs
   (``1 - 1/(1 + eps)^2``: the plan goes into the real obstacle from there); or avoidance was
   infeasible and the robot stopped (status ``infeasible``, see
   :mod:`p3at_nmpc.control.avoidance`).  Now: the solver failed for more than
   ``max_fallback_steps``; the tracking-error stop;
-- WARN: no fresh odometry; an invalid pose; the solver failed and the shifted previous plan
-  is followed; the tracking error above ``tracking_error_warn`` for ``tracking_error_time``;
-  the safety check changed a command since the last publication; a slack beyond the
-  back-off with the estimate outside that obstacle, the plan relaxed only beyond
-  ``avoidance_lookahead`` (not a stop: for a few samples after an obstacle appears on the
-  path the RTI's plan still runs through it, until its iterations push the plan round);
+- WARN: a hold (the e-stop); no fresh odometry; an invalid pose; the solver failed and the
+  shifted previous plan is followed; the tracking error above ``tracking_error_warn`` for
+  ``tracking_error_time``; the safety check changed a command since the last publication; a
+  slack beyond the back-off with the estimate outside that obstacle, the plan relaxed only
+  beyond ``avoidance_lookahead`` (not a stop: for a few samples after an obstacle appears on
+  the path the RTI's plan still runs through it, until its iterations push the plan round);
 - OK: ``tracking``.
 """
 
@@ -167,6 +171,7 @@ class ControlLoop:
         self.infeasible_steps = 0
         self.safety_interventions = 0
         self._waiting = 'no odometry yet'
+        self._holds: dict[str, tuple[str, bool]] = {}  # cause: (reason, is an error)
         self._published_level = 0
         self._reset_window()
 
@@ -208,6 +213,20 @@ class ControlLoop:
         self.log.warning(f'ignored odometry/filtered ({self.estimates_rejected} so far): '
                          f'{reason}', every=2.0)
 
+    def hold(self, cause: str, reason: str | None, error: bool = False) -> None:
+        """
+        Set (``reason``) or lift (None) the hold named ``cause``: step 0 of the module text.
+
+        An ``error`` hold makes the status ERROR, another one WARN.
+        """
+        if reason is None:
+            if self._holds.pop(cause, None) is not None:
+                self.log.info(f'{cause} lifted: resuming')
+            return
+        if cause not in self._holds:
+            self.log.warning(f'{reason}: holding the robot and the trajectory clock')
+        self._holds[cause] = (reason, error)
+
     # --- the step ------------------------------------------------------------------------
 
     def tick(self, now: float) -> Tick:
@@ -219,6 +238,10 @@ class ControlLoop:
             self.clock.hold(self._last_tick + self.dt)  # the robot stood meanwhile
         self._last_tick = now
         timeout = self.config.odom_timeout
+        if self._holds:
+            self.clock.hold(now)
+            self.history.record(now, np.zeros(2))
+            return Tick(np.zeros(2), None, self._published_level != 2 and self._level() == 2)
         if self._received is None:
             return self._stop('no odometry yet on odometry/filtered', now)
         age = now - self._received
@@ -338,6 +361,8 @@ class ControlLoop:
         info = self.info
         errors: list[str] = []
         warnings: list[str] = []
+        for reason, error in self._holds.values():
+            (errors if error else warnings).append(f'held: {reason}')
         if self._least_clearance < 0.0:
             errors.append('estimate inside an obstacle (clearance '
                           f'{self._least_clearance:.3f} m)')

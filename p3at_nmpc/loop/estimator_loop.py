@@ -51,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from .command_mux import CommandConfig, CommandMux
 from .commands import CommandHistory
 from .status import Log, OK, Status, WARN
 from ..config import param, SharedConfig
@@ -73,6 +74,9 @@ class EstimatorLoopConfig:
     cmd_vel_timeout: float = param(
         0.5, 'a command older than this counts as a stop, as the P3-AT watchdog does [s] '
         "(set it to the plant's cmd_vel_timeout)", lo=0.0, lo_open=True, hi=60.0)
+    max_message_bytes: int = param(
+        65536, 'a sensors/landmarks message longer than this is refused unread [bytes] (the '
+        'default holds 2,700 landmarks)', lo=1024, hi=1 << 30)
     max_stamp_ahead: float = param(
         1.0, "a sample stamped more than this ahead of the node's clock is refused: fused, it "
         'would make every later, rightly stamped sample too old to use [s]', lo=0.0,
@@ -118,18 +122,20 @@ class EstimatorLoop:
     """An estimator behind the loop of the module text."""
 
     def __init__(self, estimator: Any, shared: SharedConfig, config: EstimatorLoopConfig,
-                 log: Log | None = None) -> None:
+                 log: Log | None = None, commands: CommandConfig = CommandConfig()) -> None:
         """Run ``estimator`` (built for ``shared``) with the loop's ``config``."""
         self.estimator = estimator
         self.shared = shared
         self.config = config
         self.log = log or _NullLog()
         self._samples: dict[int, _Sample] = {}
+        self.mux = CommandMux(commands, config.cmd_vel_timeout, self.log)
         self.commands = CommandHistory(timeout=config.cmd_vel_timeout)
         self._origin: int | None = None  # the first sample's stamp: the estimator's t = 0
         self._latest: int | None = None  # stamp of the estimate
         self._now = 0
         self.messages_rejected = 0
+        self._rejected: tuple[int, str] | None = None  # since the last status: count, last
         self.points_skipped = 0
         self._reinitialisations = 0
         self._gated = 0
@@ -141,7 +147,7 @@ class EstimatorLoop:
         """Take runtime changes: the shared noise and landmarks, the loop's timeouts."""
         self.shared = shared
         self.config = config
-        self.commands.timeout = config.cmd_vel_timeout
+        self.commands.timeout = self.mux.timeout = config.cmd_vel_timeout
 
     def _seconds(self, ns: int) -> float:
         """Return a sample's stamp ``ns`` as the estimator's time: seconds since the first."""
@@ -149,23 +155,36 @@ class EstimatorLoop:
 
     # --- inputs ------------------------------------------------------------------------
 
-    def on_command(self, u: np.ndarray | None, stamp: int | None, now: int) -> None:
+    def on_command(self, u: np.ndarray | None, stamp: int | None, now: int, source: int = 0,
+                   sequence: int | None = None) -> None:
         """
-        Record a command (clipped to (15), as the plant takes it) heard at ``now`` [ns].
+        Take a command of ``source`` heard at ``now`` [ns]; record the command in effect.
 
         ``stamp`` is its header stamp (TwistStamped; None or 0: use ``now``); ``u`` None
-        stands for a command that could not be read: it counts, and as a stop.
+        stands for a command that could not be read: it counts, and as a stop.  The command
+        recorded is the one the robot obeys (:class:`~.command_mux.CommandMux`, as the plant
+        decides), clipped to (15) as the plant clips it.
         """
         self._now = now
-        if u is None:
-            u = np.zeros(2)
+        self.mux.on_command(source, u, now / NS, 'could not be read', sequence)
+        self._record(stamp or now)
+
+    def commands_changed(self, now: int) -> None:
+        """Record the command in effect at ``now`` [ns] once its sources changed."""
+        self._now = max(self._now, now)
+        self._record(now)
+
+    def _record(self, at: int) -> None:
+        u = self.mux.select(self._now / NS).u
         s = self.shared
         u = np.clip(np.asarray(u, dtype=float), [s.v_min, -s.w_max], [s.v_max, s.w_max])
-        self.commands.record((stamp or now) / NS, u)
+        self.commands.record(at / NS, u)
 
     def reject(self, topic: str, reason: str) -> None:
-        """Count a message of ``topic`` that could not be read."""
+        """Count a message of ``topic`` that could not be read (the status names the last)."""
         self.messages_rejected += 1
+        count = self._rejected[0] + 1 if self._rejected else 1
+        self._rejected = (count, f'{topic}: {reason}')
         self.log.warning(f'rejected a {topic} message ({self.messages_rejected} so far): '
                          f'{reason}', every=5.0)
 
@@ -269,6 +288,7 @@ class EstimatorLoop:
     def published(self) -> None:
         """Note that the status went out: forget a warning that has been published."""
         self._warning = self.estimator.warning
+        self._rejected = None
 
     def status(self) -> Status:
         """Return the diagnostic status: docs/design.md section 4 keys, then the counters."""
@@ -284,6 +304,11 @@ class EstimatorLoop:
                                     '(the heading and a landmark, or two landmarks)')
         elif self._warning or est.warning:
             level, message = WARN, self._warning or est.warning
+        if self._rejected is not None:
+            count, last = self._rejected
+            text = f'rejected {count} messages since the last status (the last: {last})'
+            message = text if level == OK else f'{message}; {text}'
+            level = max(level, WARN)
         return Status(level, message, {
             'update_time_ms': round(self.update_time * 1e3, 4),
             'update_time_ms_max': round(self.update_time_max * 1e3, 4),

@@ -5,16 +5,22 @@ The simulated P3-AT's loop: commands in, the true state integrated, samples out.
 :class:`~p3at_nmpc.loop.simulation.Simulation` run the same :class:`PlantLoop` around one
 :class:`~p3at_nmpc.plant.Plant`:
 
-- :meth:`PlantLoop.on_command` takes each ``cmd_vel`` (None: one that could not be read);
+- :meth:`PlantLoop.on_command` takes each message of a command source (None: one that could
+  not be read); the :class:`~.command_mux.CommandMux` decides which command is in effect (one
+  commander: priorities, a contested or flooded source, the e-stop, the watchdog);
 - :meth:`PlantLoop.tick`, at the integration rate ``rate``, integrates the true state since
-  the last tick under the zero-order-held command (clipped to (15)) and returns the
-  :class:`Sample` to publish when a sample time is reached, every ``dt``: ground truth, and
-  the noisy heading and landmarks (7)-(10) unless ``sensors.enabled`` is false.
+  the last tick under the command in effect (clipped to (15)), in steps of at most
+  ``1 / rate`` that land on every sample time, and returns the :class:`Sample` of each sample
+  time passed, every ``dt``: ground truth, and the noisy heading and landmarks (7)-(10) unless
+  ``sensors.enabled`` is false.  A late tick (a starved process) thus still integrates at
+  ``rate`` and still samples every ``dt``, with the samples' own stamps: only their delivery
+  is late.  After a stall of the loop (a suspended process) at most one second is integrated,
+  so the robot does not jump.
 
 Watchdog: no valid command for ``cmd_vel_timeout`` seconds stops the robot (logged and
 counted in ``watchdog_stops``).  A command that could not be read (NaN, Inf) is counted in
-``cmd_vel_rejected`` and treated as a stop.  After a stall of the loop (a suspended process)
-at most one second is integrated, so the robot does not jump.
+``cmd_vel_rejected`` and treated as a stop.  The status is WARN while the ticks come at less
+than :data:`RATE_MARGIN` of ``rate``.
 """
 
 from __future__ import annotations
@@ -24,7 +30,8 @@ import math
 
 import numpy as np
 
-from .status import ERROR, Log, OK, Status, WARN
+from .command_mux import CommandConfig, CommandMux
+from .status import Log, Status, worst
 from ..interfaces import Measurement
 from ..obstacles import clearance
 from ..plant import Plant
@@ -33,6 +40,8 @@ __all__ = ['PlantLoop', 'Sample']
 
 #: The longest interval one tick integrates [s] (a stalled loop does not make the robot jump).
 MAX_STEP = 1.0
+#: Ticks slower than this fraction of ``rate`` make the status WARN.
+RATE_MARGIN = 0.8
 
 
 @dataclass
@@ -57,62 +66,66 @@ class _NullLog:
 class PlantLoop:
     """The plant behind the loop of the module text; times are seconds on one clock."""
 
-    def __init__(self, plant: Plant, start: float, log: Log | None = None) -> None:
+    def __init__(self, plant: Plant, start: float, log: Log | None = None,
+                 commands: CommandConfig = CommandConfig()) -> None:
         """Integrate ``plant`` from time ``start`` [s]; the first sample is due at once."""
         self.plant = plant
         self.log = log or _NullLog()
-        self.command = np.zeros(2)
-        self.cmd_vel_rejected = 0
-        self.watchdog_stops = 0
+        self.mux = CommandMux(commands, plant.config.cmd_vel_timeout, self.log)
         self.start = float(start)
         self._last_tick = float(start)
-        self._last_command: float | None = None
-        self._stopped = True
         self._next_sample = float(start)
         self._rate_window = (float(start), 0)
         self.loop_rate = 0.0
         self._least = math.inf  # least clearance since the last sample [m]
 
-    def on_command(self, u: np.ndarray | None, now: float, reason: str = '') -> None:
-        """Take a command at ``now`` [s]; None (with ``reason``) is one that could not be read."""
-        if u is None:
-            self.cmd_vel_rejected += 1
-            self.command = np.zeros(2)
-            self.log.warning(f'rejected cmd_vel ({self.cmd_vel_rejected} so far): {reason}; '
-                             'stopping', every=1.0)
-            return
-        self.command = np.asarray(u, dtype=float)
-        self._last_command = float(now)
-        self._stopped = False
+    @property
+    def cmd_vel_rejected(self) -> int:
+        """Return how many commands could not be read."""
+        return self.mux.commands_rejected
+
+    @property
+    def watchdog_stops(self) -> int:
+        """Return how many times the watchdog stopped the robot."""
+        return self.mux.watchdog_stops
+
+    def on_command(self, u: np.ndarray | None, now: float, reason: str = '', source: int = 0,
+                   sequence: int | None = None) -> None:
+        """
+        Take a command of ``source`` (an index of ``command.sources``) at ``now`` [s].
+
+        None (with ``reason``) is one that could not be read; ``sequence`` is its DDS
+        publication sequence number, if known (see :meth:`CommandMux.on_command`).
+        """
+        self.mux.on_command(source, u, now, reason, sequence)
 
     def held_command(self, now: float) -> np.ndarray:
-        """Return the zero-order-held command, or zero once the watchdog has expired."""
-        if self._last_command is None:
-            return np.zeros(2)
-        age = now - self._last_command
-        timeout = self.plant.config.cmd_vel_timeout
-        if age > timeout:
-            if not self._stopped:
-                self._stopped = True
-                self.watchdog_stops += 1
-                self.log.warning(f'no valid cmd_vel for {age:.2f} s (cmd_vel_timeout '
-                                 f'{timeout:g} s): stopping the robot')
-            self.command = np.zeros(2)
-        return self.command
+        """Return the command in effect at ``now`` (zero once the watchdog has expired)."""
+        self.mux.timeout = self.plant.config.cmd_vel_timeout
+        return self.mux.select(now).u
 
-    def tick(self, now: float) -> Sample | None:
-        """Integrate up to ``now`` [s]; return the sample if one is due (else None)."""
-        elapsed = now - self._last_tick
-        if elapsed <= 0.0:
-            return None
+    def tick(self, now: float) -> list[Sample]:
+        """Integrate up to ``now`` [s]; return the samples of the sample times passed."""
+        if now <= self._last_tick:
+            return []
+        t = max(self._last_tick, now - MAX_STEP)
+        if self._next_sample < t:  # samples lost in a stall longer than MAX_STEP
+            self._next_sample = t
+        h = 1.0 / self.plant.config.rate
+        samples = []
+        while t < now:
+            end = min(t + h, now)
+            if t < self._next_sample < end - 1e-9:
+                end = self._next_sample  # land on the sample time
+            gap = self.plant.step(self.held_command(end), end - t)
+            self._least = min(self._least, gap)
+            self.plant.t = end - self.start
+            if self.sample_due(end):
+                samples.append(self.sample(end))
+            t = end
         self._last_tick = now
-        gap = self.plant.step(self.held_command(now), min(elapsed, MAX_STEP))
-        self._least = min(self._least, gap)
-        self.plant.t = now - self.start
         self._count_tick(now)
-        if not self.sample_due(now):
-            return None
-        return self.sample(now)
+        return samples
 
     @property
     def least_since_sample(self) -> float:
@@ -143,16 +156,21 @@ class PlantLoop:
         self._rate_window = (since, ticks)
 
     def status(self) -> Status:
-        """Return the diagnostic status: counters, the loop rate and the true pose."""
+        """Return the diagnostic status: the commands, counters, the loop rate, the true pose."""
         p = self.plant
-        level, message = OK, 'running'
-        if self._stopped and self._last_command is not None:
-            level, message = WARN, 'stopped: no valid cmd_vel within cmd_vel_timeout'
+        errors, warnings, values = self.mux.assess(self._last_tick)
         if p.min_clearance < 0.0:
-            level, message = ERROR, f'collision: {p.collisions} obstacle entries'
+            errors.insert(0, f'collision: {p.collisions} obstacle entries')
+        rate = p.config.rate
+        if 0.0 < self.loop_rate < RATE_MARGIN * rate:
+            warnings.append(f'ticking at {self.loop_rate:,.0f} Hz of rate {rate:,.0f} Hz: '
+                            'each tick integrates the steps it missed')
+        if self.mux.stopped and self.mux.watchdog_stops:
+            warnings.append('stopped: no valid cmd_vel within cmd_vel_timeout')
+        level, message = worst(errors, warnings, 'running')
         return Status(level, message, {
             'cmd_vel_rejected': self.cmd_vel_rejected, 'watchdog_stops': self.watchdog_stops,
             'collisions': p.collisions, 'min_clearance_m': round(p.min_clearance, 6),
             'loop_rate_hz': round(self.loop_rate, 2), 'sim_time_s': round(p.t, 3),
             'x': round(float(p.state[0]), 4), 'y': round(float(p.state[1]), 4),
-            'theta': round(float(p.state[2]), 4)})
+            'theta': round(float(p.state[2]), 4), **values})

@@ -172,8 +172,7 @@ class Simulation:
     def _plant_tick(self, t: float) -> None:
         if self.plant_loop.sample_due(t):
             self._before_sample()
-        sample = self.plant_loop.tick(t)
-        if sample is not None:
+        for sample in self.plant_loop.tick(t):
             self._sample(sample)
 
     def _sample(self, sample: Sample) -> None:

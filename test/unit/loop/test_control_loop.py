@@ -193,3 +193,24 @@ def test_a_runtime_change_of_the_loop_reaches_every_part(nmpc):
     nmpc.loop.configure(config)
     assert nmpc.loop.safety.lookahead == 0.6 and nmpc.loop.history.horizon == 2.0
     assert nmpc.loop.tracking.config is config
+
+
+def test_a_hold_stops_the_robot_and_the_clock_until_it_is_lifted(nmpc):
+    for _ in range(4):  # (the driver's robot does not move: keep the tracking error small)
+        nmpc.step()
+    before = nmpc.step().reference
+    nmpc.loop.hold('e_stop', 'e_stop engaged')
+    for _ in range(30):  # 3 s held, the estimates still coming
+        tick = nmpc.step()
+        assert np.all(tick.u == 0.0) and tick.info is None
+    status = nmpc.loop.status()
+    assert status.level == WARN and 'held: e_stop engaged' in status.message
+    nmpc.loop.hold('contested', 'cmd_vel has 2 publishers', error=True)
+    tick = nmpc.step()
+    assert tick.alarm and nmpc.loop.status().level == ERROR
+    nmpc.loop.hold('contested', None)
+    nmpc.loop.hold('e_stop', None)
+    after = nmpc.step().reference
+    # The reference went on from where it was held: one or two periods, not 3 s, further.
+    assert np.hypot(*(after[:2] - before[:2])) < 3 * 0.5 * DT
+    assert nmpc.loop.status().level == OK

@@ -16,9 +16,7 @@ def ticks(loop: PlantLoop, since: float, until: float, rate: float = 100.0) -> l
     """Tick at ``rate`` from ``since`` (exclusive) to ``until``; the samples taken."""
     out = []
     for k in range(1, int(round((until - since) * rate)) + 1):
-        sample = loop.tick(since + k / rate)
-        if sample is not None:
-            out.append(sample)
+        out.extend(loop.tick(since + k / rate))
     return out
 
 
@@ -64,6 +62,32 @@ def test_a_stall_of_the_loop_integrates_at_most_one_second():
     loop.tick(START + 5.0)  # a suspended process wakes up
     moved = np.hypot(*(loop.plant.state[:2] - np.array(NO_NOISE.initial_pose[:2])))
     assert moved == pytest.approx(1.0, abs=1e-9)
+
+
+def test_a_late_tick_still_integrates_at_rate_and_samples_every_dt():
+    regular = PlantLoop(Plant(SharedConfig(), PlantConfig(cmd_vel_timeout=60.0)), START)
+    late = PlantLoop(Plant(SharedConfig(), PlantConfig(cmd_vel_timeout=60.0)), START)
+    for loop in (regular, late):
+        loop.sample(START)
+        loop.on_command(np.array([0.5, 0.4]), START)
+    expected = ticks(regular, START, START + 1.0)
+    got = ticks(late, START, START + 0.3) + late.tick(START + 0.77) + ticks(
+        late, START + 0.77, START + 1.0 - 0.0001, rate=1 / 0.0299) + late.tick(START + 1.0)
+    assert [s.t for s in got] == pytest.approx([s.t for s in expected], abs=1e-9)
+    for a, b in zip(got, expected):  # the same noise, the same steps: the same samples
+        np.testing.assert_allclose(a.pose, b.pose, atol=1e-9)
+        np.testing.assert_allclose(a.measurement.ranges, b.measurement.ranges, atol=1e-9)
+
+
+def test_ticks_slower_than_the_rate_are_a_warning():
+    loop = PlantLoop(Plant(NO_NOISE, PlantConfig(cmd_vel_timeout=60.0)), START)
+    loop.on_command(np.array([0.5, 0.0]), START)
+    ticks(loop, START, START + 2.0, rate=100.0)
+    assert loop.status().level == OK
+    ticks(loop, START + 2.0, START + 4.0, rate=50.0)  # the process starved: 50 ticks/s
+    status = loop.status()
+    assert status.level == WARN and 'ticking at 50 Hz of rate 100 Hz' in status.message
+    assert status.values['loop_rate_hz'] == pytest.approx(50.0, rel=0.05)
 
 
 def test_a_collision_is_an_error_and_each_sample_carries_its_least_clearance():
