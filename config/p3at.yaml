@@ -79,6 +79,12 @@
     # clock (the other nodes then need use_sim_time: true). Default: real time.
     clock.publish: false
     clock.real_time_factor: 1.0
+    # One commander: the topics the robot takes commands from, highest priority first (e.g.
+    # [teleop/cmd_vel, cmd_vel] lets a joystick override the controller while it publishes).
+    # A topic with two publishers, or flooded beyond max_rate [Hz], holds the robot (ERROR);
+    # e_stop (std_msgs/Bool) true holds it until e_stop false.
+    command.sources: [cmd_vel]
+    command.max_rate: 500.0
 
 /**/ekf_estimator:
   ros__parameters:
@@ -102,6 +108,11 @@
     # A sample stamped more than this ahead of the node's clock is refused [s] (a sender with
     # a wrong clock): fused, it would make every later, rightly stamped sample too old.
     max_stamp_ahead: 1.0
+    # A sensors/landmarks message longer than this is refused unread [bytes].
+    max_message_bytes: 65536
+    # The estimate is predicted with the command the robot obeys: set these as the plant's.
+    command.sources: [cmd_vel]
+    command.max_rate: 500.0
 
 /**/mhe_estimator:
   ros__parameters:
@@ -126,6 +137,9 @@
     pair_timeout: 0.05
     cmd_vel_timeout: 0.5
     max_stamp_ahead: 1.0
+    max_message_bytes: 65536
+    command.sources: [cmd_vel]
+    command.max_rate: 500.0
 
 /**/nmpc_controller:
   ros__parameters:

@@ -23,6 +23,8 @@ __all__ = ['Entry', 'ROSTER', 'CLI', 'SIMULATION_SECTIONS', 'SIMULATION', 'STOP_
            'by_node', 'choices', 'chosen', 'node_names', 'load', 'sections', 'build']
 
 SHARED = 'p3at_nmpc.config:SharedConfig'
+#: Where the robot's commands come from: the plant and the estimators read it alike.
+COMMANDS = 'p3at_nmpc.loop.command_mux:CommandConfig'
 
 
 @dataclass(frozen=True)
@@ -44,12 +46,12 @@ class Entry:
 
 ROSTER = (
     Entry('plant_node', 'p3at_plant', 'plant',
-          (SHARED, 'p3at_nmpc.plant:PlantConfig', 'p3at_nmpc.plant:ClockConfig')),
+          (SHARED, 'p3at_nmpc.plant:PlantConfig', COMMANDS, 'p3at_nmpc.plant:ClockConfig')),
     Entry('ekf_node', 'ekf_estimator', 'estimator',
-          (SHARED, 'p3at_nmpc.loop.estimator_loop:EstimatorLoopConfig',
+          (SHARED, 'p3at_nmpc.loop.estimator_loop:EstimatorLoopConfig', COMMANDS,
            'p3at_nmpc.estimation.ekf:EkfConfig'), 'ekf', 'p3at_nmpc.estimation.ekf:Ekf'),
     Entry('mhe_node', 'mhe_estimator', 'estimator',
-          (SHARED, 'p3at_nmpc.loop.estimator_loop:EstimatorLoopConfig',
+          (SHARED, 'p3at_nmpc.loop.estimator_loop:EstimatorLoopConfig', COMMANDS,
            'p3at_nmpc.estimation.mhe:MheConfig'), 'mhe', 'p3at_nmpc.estimation.mhe:Mhe'),
     Entry('nmpc_node', 'nmpc_controller', 'controller',
           (SHARED, 'p3at_nmpc.loop.control_loop:ControlLoopConfig',

@@ -13,6 +13,13 @@ control period ``dt`` calls the loop's tick and publishes
 - ``/diagnostics`` every second (via :class:`~.node_base.ConfiguredNode`), and at once when
   the loop's status rises to ERROR.
 
+One commander, the controller's side: an engaged ``e_stop`` (``std_msgs/Bool``, latched or
+not, until a ``false``), another node publishing on ``cmd_vel`` (read from the graph every
+:data:`~.graph.GRAPH_PERIOD`; ERROR, naming it) and a ``cmd_vel`` nobody subscribes yet (DDS
+discovery can take seconds: the commands would go nowhere while the reference ran away) hold
+the loop (zero command, the trajectory clock stands), so that the mission starts, and resumes,
+where the robot is.
+
 Everything between the estimate and the command -- the trajectory clock, the odometry
 timeout, latency compensation, the tracking-error monitor, the safety check, the diagnostic
 levels and figures -- is the loop's (:mod:`p3at_nmpc.loop.control_loop`), the same object
@@ -30,12 +37,15 @@ from typing import Any
 
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry, Path
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Bool
 
 from .conversions import (MessageError, odometry_msg, path_msg, pose_from_odometry,
                           stamp_to_seconds, twist_msg)
+from .graph import GRAPH_PERIOD, publishers
 from .node_base import ConfiguredNode, level_byte, RosLog
+from .qos import LATCHED, RELIABLE, subscribe_any_durability
 from ..app import roster
 from ..config import ConfigError, SharedConfig
 from ..loop.control_loop import ControlLoop, ControlLoopConfig
@@ -43,10 +53,6 @@ from ..loop.status import Status
 from ..obstacles import obstacles_from_config
 
 __all__ = ['ControllerNode']
-
-RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 #: How long the shutdown waits for the readers to acknowledge the last zero command [s].
 SHUTDOWN_ACK_TIMEOUT = 0.5
@@ -74,8 +80,11 @@ class ControllerNode(ConfiguredNode):
         self.loop = ControlLoop(controller, self.config('loop'), shared.dt, RosLog(self))
         self._stamped = shared.cmd_vel_stamped
         self.create_subscription(Odometry, 'odometry/filtered', self._on_odometry, RELIABLE)
-        self._cmd_pub = self.create_publisher(TwistStamped if self._stamped else Twist,
-                                              'cmd_vel', RELIABLE)
+        self._cmd_type = TwistStamped if self._stamped else Twist
+        self._cmd_pub = self.create_publisher(self._cmd_type, 'cmd_vel', RELIABLE)
+        subscribe_any_durability(self, Bool, 'e_stop', self._on_e_stop)
+        self.create_timer(GRAPH_PERIOD, self._read_graph,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._ref_pub = self.create_publisher(Odometry, 'reference/current', RELIABLE)
         self._path_pub = self.create_publisher(Path, 'reference/path', LATCHED)
         self._predicted_pub = (self.create_publisher(Path, 'controller/predicted_path',
@@ -102,7 +111,24 @@ class ControllerNode(ConfiguredNode):
             return
         self.loop.on_estimate(pose, stamp_to_seconds(msg.header.stamp), self._now())
 
+    def _on_e_stop(self, msg: Bool) -> None:
+        self.loop.hold('e_stop', 'e_stop engaged' if msg.data else None)
+
+    def _read_graph(self) -> None:
+        """Hold the loop while another node publishes on this controller's ``cmd_vel``."""
+        topic = self._cmd_pub.topic_name
+        found = publishers(self, topic, self._cmd_type, RELIABLE).reaching
+        reason = None
+        if len(found) > 1:
+            reason = (f'{topic} has {len(found)} publishers ({", ".join(found)}): the robot '
+                      'takes none of them')
+        self.loop.hold('contested', reason, error=True)
+
     def _on_timer(self) -> None:
+        unheard = None
+        if self._cmd_pub.get_subscription_count() == 0:
+            unheard = f'nobody subscribes {self._cmd_pub.topic_name} (yet)'
+        self.loop.hold('unheard', unheard)
         now = self.get_clock().now()
         tick = self.loop.tick(now.nanoseconds * 1e-9)
         stamp = now.to_msg()

@@ -1,10 +1,11 @@
 """
 The body that ``ekf_node`` and ``mhe_node`` share: messages in, ``odometry/filtered`` out.
 
-Subscribes ``cmd_vel`` (Twist, or TwistStamped with ``cmd_vel_stamped: true``; reliable,
-depth 10), ``sensors/heading`` (Imu) and ``sensors/landmarks`` (PointCloud2) with the
-sensor-data profile, and publishes ``odometry/filtered`` (reliable, depth 10) and
-``/diagnostics`` (docs/design.md, section 4).
+Takes the commands as the plant does (:class:`~.command_inputs.CommandInputs`:
+``command.sources``, ``e_stop``; the estimate is predicted with the command the robot obeys),
+subscribes ``sensors/heading`` (Imu) and ``sensors/landmarks`` (PointCloud2; one longer than
+``max_message_bytes`` is refused unread) with the sensor-data profile, and publishes
+``odometry/filtered`` (reliable, depth 10) and ``/diagnostics`` (docs/design.md, section 4).
 
 Everything between the messages and the estimate -- pairing by stamp, the stamp checks, the
 commands' hold and watchdog, prediction, the counters and the status -- is the
@@ -20,19 +21,21 @@ from typing import Any
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
-from rclpy.qos import qos_profile_sensor_data, QoSProfile, ReliabilityPolicy
+from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu, PointCloud2
 
+from .bounded import subscribe_bounded
+from .command_inputs import CommandInputs
 from .conversions import (command_from_twist, MessageError, odometry_msg, parse_heading,
                           parse_landmarks)
 from .node_base import ConfiguredNode, level_byte, RosLog
+from .qos import RELIABLE
 from ..app import roster
 from ..config import SharedConfig
+from ..loop.command_mux import CommandConfig
 from ..loop.estimator_loop import Estimate, EstimatorLoop, EstimatorLoopConfig, NS
 
 __all__ = ['EstimatorNode']
-
-RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def _nanoseconds(stamp: Time) -> int:
@@ -50,16 +53,20 @@ class EstimatorNode(ConfiguredNode):
         """Declare the parameters of ``entry``, build its estimator and loop, and subscribe."""
         super().__init__(entry.node, {'shared': (SharedConfig, ''),
                                       'node': (EstimatorLoopConfig, ''),
+                                      'command': (CommandConfig, ''),
                                       'estimator': (roster.load(entry.sections[-1]), '')})
         shared = self.config('shared')
         estimator = roster.load(entry.core)(shared, self.config('estimator'))
-        self.loop = EstimatorLoop(estimator, shared, self.config('node'), RosLog(self))
-        cmd_type = TwistStamped if shared.cmd_vel_stamped else Twist
-        self.create_subscription(cmd_type, 'cmd_vel', self._on_cmd_vel, RELIABLE)
+        self.loop = EstimatorLoop(estimator, shared, self.config('node'), RosLog(self),
+                                  self.config('command'))
+        self.inputs = CommandInputs(self, self.loop.mux, shared.cmd_vel_stamped,
+                                    self._on_cmd_vel, lambda: self._now() / NS,
+                                    lambda: self.loop.commands_changed(self._now()))
         self.create_subscription(Imu, 'sensors/heading', self._on_heading,
                                  qos_profile_sensor_data)
-        self.create_subscription(PointCloud2, 'sensors/landmarks', self._on_landmarks,
-                                 qos_profile_sensor_data)
+        subscribe_bounded(self, PointCloud2, 'sensors/landmarks', self._on_landmarks,
+                          qos_profile_sensor_data, lambda: self.config('node').max_message_bytes,
+                          lambda reason: self.loop.reject('sensors/landmarks', reason))
         self.odom_pub = self.create_publisher(Odometry, 'odometry/filtered', RELIABLE)
         timeout = self.config('node').pair_timeout
         if timeout > 0.0:
@@ -76,14 +83,14 @@ class EstimatorNode(ConfiguredNode):
     def _now(self) -> int:
         return self.get_clock().now().nanoseconds
 
-    def _on_cmd_vel(self, msg: Twist | TwistStamped) -> None:
+    def _on_cmd_vel(self, index: int, msg: Twist | TwistStamped, sequence: int | None) -> None:
         try:
             u = command_from_twist(msg)
         except MessageError as err:
             self.loop.reject('cmd_vel', str(err))
             u = None
         stamp = _nanoseconds(msg.header.stamp) if isinstance(msg, TwistStamped) else 0
-        self.loop.on_command(u, stamp or None, self._now())
+        self.loop.on_command(u, stamp or None, self._now(), index, sequence)
 
     def _on_heading(self, msg: Imu) -> None:
         try:

@@ -26,6 +26,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
+from .graph import namesakes
 from ..config import ConfigError, from_values, param_specs, ParamSpec, validate_value
 from ..loop.status import Status
 
@@ -123,6 +124,8 @@ class ConfiguredNode(Node):
         self._warn_unknown_parameters()
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
+        self._namesakes = 1
+        self._published_level = OK
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._diagnostics_timer = self.create_timer(1.0, self.publish_diagnostics)
 
@@ -145,8 +148,21 @@ class ConfiguredNode(Node):
         """Publish this node's status on ``/diagnostics`` (called every second)."""
         self.publish_status(Status(*self.diagnostic_values()))
 
+    def publish_if_raised(self) -> None:
+        """Publish the status at once if it has risen to ERROR since the last publication."""
+        if self._published_level != ERROR and level_byte(self.diagnostic_values()[0]) == ERROR:
+            self.publish_diagnostics()
+
     def publish_status(self, status: Status) -> None:
-        """Publish ``status`` as this node's ``DiagnosticStatus`` on ``/diagnostics``."""
+        """
+        Publish ``status`` as this node's ``DiagnosticStatus`` on ``/diagnostics``.
+
+        A node that shares its fully qualified name with another (two launches of one
+        robot, a node started twice) says so first, as an ERROR: its parameters, services
+        and this status are then ambiguous.
+        """
+        status = self._namesakes_checked(status)
+        self._published_level = level_byte(status.level)
         msg = DiagnosticStatus(level=level_byte(status.level), name=self.get_name(),
                                message=status.message,
                                hardware_id=self.get_fully_qualified_name())
@@ -154,6 +170,19 @@ class ConfiguredNode(Node):
         array = DiagnosticArray(status=[msg])
         array.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics_pub.publish(array)
+
+    def _namesakes_checked(self, status: Status) -> Status:
+        count = namesakes(self)
+        if count <= 1:
+            self._namesakes = 1
+            return status
+        text = (f'{count} nodes are named {self.get_fully_qualified_name()}: names must be '
+                'unique (parameters, services and diagnostics are ambiguous)')
+        if count != self._namesakes:
+            self.get_logger().error(text)
+        self._namesakes = count
+        return Status(ERROR, f'{text}; {status.message}',
+                      {**status.values, 'nodes_with_this_name': count})
 
     def _warn_unknown_parameters(self) -> None:
         known = set(self._specs) | _FOREIGN_PARAMETERS

@@ -1,12 +1,18 @@
 """
 ``plant_node`` (node ``p3at_plant``): the simulated P3-AT over ROS.
 
-Subscribes ``cmd_vel`` (Twist, or TwistStamped with ``cmd_vel_stamped: true``); a timer at
-``rate`` Hz ticks the :class:`~p3at_nmpc.loop.plant_loop.PlantLoop` (the same object the
-in-process simulation runs: the zero-order hold of the last valid command, clipped to the
-bounds (15), the watchdog, the samples) and publishes every ``dt`` seconds
+Subscribes the command sources ``command.sources`` (default ``cmd_vel``; Twist, or
+TwistStamped with ``cmd_vel_stamped: true``; reliable, depth 1: only the newest counts) and
+``e_stop`` (``std_msgs/Bool``, latched or not); a timer at ``rate`` Hz ticks the
+:class:`~p3at_nmpc.loop.plant_loop.PlantLoop` (the same object the in-process simulation runs:
+one commander (:mod:`p3at_nmpc.loop.command_mux`), the zero-order hold of the command in effect,
+clipped to the bounds (15), the watchdog, the samples) and publishes every ``dt`` seconds
 ``ground_truth/odom``, ``sensors/heading`` and ``sensors/landmarks``; ``world/markers``
 (transient local) at start and whenever the obstacles change; ``/diagnostics`` every second.
+
+The command sources, the e-stop, the publishers read from the graph and the shedding of a
+flood are :class:`~.command_inputs.CommandInputs`'s; a status that rises to ERROR there (a
+contested or flooded source) is published at once.
 
 Time: by default the node runs in real time on its ROS clock.  With ``clock.publish: true``
 it owns time instead: it publishes ``/clock`` and advances ``real_time_factor`` times faster
@@ -22,25 +28,23 @@ from nav_msgs.msg import Odometry
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, PointCloud2
 from visualization_msgs.msg import Marker, MarkerArray
 
+from .command_inputs import CommandInputs
 from .conversions import (command_from_twist, heading_msg, landmarks_msg, MessageError,
                           ODOM_FRAME, odometry_msg)
 from .node_base import ConfiguredNode, level_byte, RosLog, run_node
+from .qos import LATCHED, RELIABLE
 from ..config import SharedConfig
+from ..loop.command_mux import CommandConfig
 from ..loop.plant_loop import PlantLoop, Sample
 from ..obstacles import obstacles_from_config
 from ..plant import ClockConfig, Plant, PlantConfig
 
 __all__ = ['PlantNode', 'main']
-
-RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class PlantNode(ConfiguredNode):
@@ -49,12 +53,11 @@ class PlantNode(ConfiguredNode):
     def __init__(self) -> None:
         """Declare parameters, build the plant and its loop, and start the integration timer."""
         super().__init__('p3at_plant', {'shared': (SharedConfig, ''), 'plant': (PlantConfig, ''),
-                                        'clock': (ClockConfig, '')})
+                                        'clock': (ClockConfig, ''),
+                                        'command': (CommandConfig, '')})
         shared, config = self.config('shared'), self.config('plant')
         clock_config = self.config('clock')
         self.plant = Plant(shared, config)
-        cmd_type = TwistStamped if shared.cmd_vel_stamped else Twist
-        self.create_subscription(cmd_type, 'cmd_vel', self._on_cmd_vel, RELIABLE)
         self.odom_pub = self.create_publisher(Odometry, 'ground_truth/odom', RELIABLE)
         self.heading_pub = self.create_publisher(Imu, 'sensors/heading', RELIABLE)
         self.landmarks_pub = self.create_publisher(PointCloud2, 'sensors/landmarks', RELIABLE)
@@ -63,12 +66,15 @@ class PlantNode(ConfiguredNode):
         period = 1.0 / config.rate
         if clock_config.publish:
             self.clock_pub = self.create_publisher(ClockMsg, '/clock', 10)
-            self.loop = PlantLoop(self.plant, 0.0, RosLog(self))
+            self.loop = PlantLoop(self.plant, 0.0, RosLog(self), self.config('command'))
             self.create_timer(period / clock_config.real_time_factor, self._tick,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         else:
-            self.loop = PlantLoop(self.plant, self._seconds(), RosLog(self))
+            self.loop = PlantLoop(self.plant, self._seconds(), RosLog(self),
+                                  self.config('command'))
             self.create_timer(period, self._tick)
+        self.inputs = CommandInputs(self, self.loop.mux, shared.cmd_vel_stamped,
+                                    self._on_command, self._seconds, self.publish_if_raised)
         self._publish_markers()
         self._publish_sample(self.loop.sample(self.loop.start))
         self.get_logger().info(
@@ -82,21 +88,22 @@ class PlantNode(ConfiguredNode):
             return self.loop.start + self.plant.t
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _on_cmd_vel(self, msg: Twist | TwistStamped) -> None:
+    def _on_command(self, index: int, msg: Twist | TwistStamped, sequence: int | None) -> None:
         try:
-            self.loop.on_command(command_from_twist(msg), self._seconds())
+            self.loop.on_command(command_from_twist(msg), self._seconds(), source=index,
+                                 sequence=sequence)
         except MessageError as err:
-            self.loop.on_command(None, self._seconds(), str(err))
+            self.loop.on_command(None, self._seconds(), str(err), index, sequence)
 
     def _tick(self) -> None:
-        """Integrate one period and publish the sample when a sample time is reached."""
+        """Integrate since the last tick and publish the samples of the sample times passed."""
         if self.clock_pub is not None:
             now = self._seconds() + 1.0 / self.config('plant').rate
-            sample = self.loop.tick(now)
+            samples = self.loop.tick(now)
             self.clock_pub.publish(ClockMsg(clock=_time(now).to_msg()))
         else:
-            sample = self.loop.tick(self._seconds())
-        if sample is not None:
+            samples = self.loop.tick(self._seconds())
+        for sample in samples:
             self._publish_sample(sample)
 
     def _publish_sample(self, sample: Sample) -> None:

@@ -133,7 +133,7 @@ def test_plant_cmd_vel(budget, plant):
 
     def one(node: PlantNode, msg: Twist | TwistStamped) -> None:
         before = plant_counters(node)
-        h.deliver('p3at_plant.cmd_vel', node._on_cmd_vel, msg)
+        h.deliver('p3at_plant.cmd_vel', lambda m: node._on_command(0, m, None), msg)
         twist = msg.twist if isinstance(msg, TwistStamped) else msg
         bad = not (math.isfinite(twist.linear.x) and math.isfinite(twist.angular.z))
         INPUTS['p3at_plant.cmd_vel (rejected)'] += bad
@@ -141,14 +141,14 @@ def test_plant_cmd_vel(budget, plant):
                 lambda: (f'cmd_vel_rejected {before["cmd_vel_rejected"]} -> '
                          f'{node.loop.cmd_vel_rejected} for a {"bad" if bad else "good"} command'))
         expected = [0.0, 0.0] if bad else [twist.linear.x, twist.angular.z]
-        h.check(np.array_equal(node.loop.command, expected),
-                lambda: f'held command {node.loop.command}, expected {expected}')
+        h.check(np.array_equal(node.loop.mux.command_of(0), expected),
+                lambda: f'held command {node.loop.mux.command_of(0)}, expected {expected}')
         h.advance(0.01)
         h.call('p3at_plant._tick', node._tick)
-        h.check(np.all(np.isfinite(node.loop.command)),
-                lambda: f'held command {node.loop.command}')
+        h.check(np.all(np.isfinite(node.loop.mux.command_of(0))),
+                lambda: f'held command {node.loop.mux.command_of(0)}')
         shared = node.config('shared')
-        u = node.plant.clip(node.loop.command)
+        u = node.plant.clip(node.loop.mux.command_of(0))
         h.check(shared.v_min <= u[0] <= shared.v_max and abs(u[1]) <= shared.w_max,
                 lambda: f'clipped command {u} outside the bounds')
         p = node.plant
@@ -223,8 +223,8 @@ def estimator_body(h: Harness, handler: str) -> Callable[[EstimatorStep], None]:
     key = f'{name}.{handler}'
 
     def one(node: Any, step: EstimatorStep, msg: Any, stamp: Time) -> None:
-        callbacks = {'cmd_vel': node._on_cmd_vel, 'sensors/heading': node._on_heading,
-                     'sensors/landmarks': node._on_landmarks}
+        callbacks = {'cmd_vel': lambda m: node._on_cmd_vel(0, m, None),
+                     'sensors/heading': node._on_heading, 'sensors/landmarks': node._on_landmarks}
         before = estimator_counters(node)
         rejected = node.loop.messages_rejected
         h.deliver(key, callbacks[handler], msg)
@@ -250,7 +250,8 @@ def estimator_body(h: Harness, handler: str) -> Callable[[EstimatorStep], None]:
         if step.command is not None:
             command = Twist()
             command.linear.x, command.angular.z = step.command, 0.3
-            h.call(f'{name}._on_cmd_vel (plausible)', node._on_cmd_vel, command)
+            h.call(f'{name}._on_cmd_vel (plausible)', lambda m: node._on_cmd_vel(0, m, None),
+                   command)
         msg = step.msg
         if handler == 'cmd_vel':
             if isinstance(msg, TwistStamped):
@@ -527,7 +528,7 @@ def test_a_huge_finite_command_does_not_crash_the_estimator(node_class):
     try:
         for _ in range(3):
             h.advance(0.1)
-            h.call('_on_cmd_vel', node._on_cmd_vel, command)
+            h.call('_on_cmd_vel', lambda m: node._on_cmd_vel(0, m, None), command)
             h.advance(0.04)
             stamp = h.stamp(Stamp())
             h.call('_on_heading', node._on_heading, valid_heading(stamp, 1.6))
@@ -557,7 +558,7 @@ def test_the_covariance_stays_definite_after_a_sample_a_day_later(node_class):
         h.call('_on_landmarks', node._on_landmarks, valid_landmarks(first, [False] * 4,
                                                                     [1.0] * 4, [0.0] * 4))
         h.advance(0.05)
-        h.call('_on_cmd_vel', node._on_cmd_vel, command)
+        h.call('_on_cmd_vel', lambda m: node._on_cmd_vel(0, m, None), command)
         later = h.stamp(Stamp(offset=1e5))
         h.call('_on_heading', node._on_heading, valid_heading(later, 1.5))
         h.call('_on_landmarks', node._on_landmarks, valid_landmarks(later, [False] * 4,

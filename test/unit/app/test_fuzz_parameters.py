@@ -363,7 +363,7 @@ def still_works(h: Harness, node_name: str, outputs: Outputs, strict: bool = Fal
     if node_name == 'p3at_plant':
         cmd = Twist()
         cmd.linear.x, cmd.angular.z = 0.5, 0.2
-        h.call('_on_cmd_vel', node._on_cmd_vel, cmd)
+        h.call('_on_command', lambda m: node._on_command(0, m, None), cmd)
         h.advance(0.01)
         h.call('_tick', node._tick)
         p = node.plant
