@@ -21,14 +21,26 @@ from typing import IO, Mapping, Sequence
 import yaml
 
 from . import roster
+from .params import fastdds_profile
 
-__all__ = ['ros_environment', 'NodeSpec', 'NodeProcess', 'NodeGroup', 'overrides_yaml']
+#: The variable through which Fast DDS (Jazzy's 2.14) finds an XML profile.
+FASTDDS_PROFILE_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
+
+__all__ = ['FASTDDS_PROFILE_ENV', 'ros_environment', 'NodeSpec', 'NodeProcess', 'NodeGroup',
+           'overrides_yaml']
 
 
 def ros_environment(base: Mapping[str, str] | None = None) -> dict[str, str]:
-    """Return the environment for a node: discovery on localhost, the ament index set."""
+    """
+    Return the environment for a node: discovery on localhost, faster, the ament index set.
+
+    Unless the environment says otherwise, the nodes use the package's Fast DDS profile
+    (``config/fastdds.xml``: more initial announcements, so that a node started while the
+    machine is busy is not found seconds late).
+    """
     env = dict(os.environ if base is None else base)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env.setdefault(FASTDDS_PROFILE_ENV, str(fastdds_profile()))
     env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
     env.setdefault('PYTHONUNBUFFERED', '1')
     return env

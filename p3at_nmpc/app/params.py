@@ -68,13 +68,23 @@ def add_system_arguments(parser: argparse.ArgumentParser) -> None:
                         help='override a parameter in every node that has it, or in NODE only')
 
 
-def default_params_file() -> Path:
-    """``config/p3at.yaml`` of the source tree, or of the installed package share."""
-    source = Path(__file__).resolve().parents[2] / 'config' / 'p3at.yaml'
+def config_file(name: str) -> Path:
+    """``config/NAME`` of the source tree, or of the installed package share."""
+    source = Path(__file__).resolve().parents[2] / 'config' / name
     if source.is_file():
         return source
     from ament_index_python.packages import get_package_share_directory
-    return Path(get_package_share_directory('p3at_nmpc')) / 'config' / 'p3at.yaml'
+    return Path(get_package_share_directory('p3at_nmpc')) / 'config' / name
+
+
+def default_params_file() -> Path:
+    """``config/p3at.yaml``: the shipped parameters."""
+    return config_file('p3at.yaml')
+
+
+def fastdds_profile() -> Path:
+    """``config/fastdds.xml``: the Fast DDS participant profile (faster discovery)."""
+    return config_file('fastdds.xml')
 
 
 def parameter_tables() -> str:
