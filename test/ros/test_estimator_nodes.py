@@ -38,14 +38,24 @@ TOPICS = {'ekf_estimator': 'odometry/filtered', 'mhe_estimator': 'mhe/odometry/f
 DRIVE = 6.0  # [s]
 
 
+#: Points in the oversized cloud: 24 bytes each, past max_message_bytes (64 KiB).
+HUGE = 3_000
+
+
 def _malformed(stamp) -> list[PointCloud2]:
-    """Return a cloud without its 'id' field, one with a short buffer, one with id 9."""
+    """
+    Return four bad clouds: no 'id' field, a short buffer, id 9, and a huge one.
+
+    The huge one has :data:`HUGE` well-formed points (72 kB): it is refused by its size,
+    unread.
+    """
     no_id = landmarks_msg(stamp, [0], [5.0], [0.1])
     no_id.fields = [f for f in no_id.fields if f.name != 'id']
     short = landmarks_msg(stamp, [0, 1], [5.0, 6.0], [0.1, 0.2])
     short.data = short.data[:-4]
     unknown = landmarks_msg(stamp, [9], [5.0], [0.1])
-    return [no_id, short, unknown]
+    huge = landmarks_msg(stamp, [0] * HUGE, [5.0] * HUGE, [0.1] * HUGE)
+    return [no_id, short, unknown, huge]
 
 
 @pytest.fixture(scope='module')
@@ -68,15 +78,19 @@ def run(tmp_path_factory):
         clouds = probe.publisher('sensors/landmarks', PointCloud2, qos_profile_sensor_data)
         start = len(probe.messages['ground_truth/odom'])
         ticks = iter(range(10 ** 6))
+        first_bad = int(0.5 * DRIVE / 0.02)
+        bad: list[PointCloud2] = []
 
         def every() -> None:
             k = next(ticks)
             msg = Twist()
             msg.linear.x, msg.angular.z = min(0.5, 0.01 * k), 0.3
             cmd.publish(msg)
-            if k == int(0.5 * DRIVE / 0.02):
-                for bad in _malformed(probe.messages['ground_truth/odom'][-1].header.stamp):
-                    clouds.publish(bad)
+            if k == first_bad:  # stamped like the latest sample
+                bad.extend(_malformed(probe.messages['ground_truth/odom'][-1].header.stamp))
+            i, odd = divmod(k - first_bad, 2)
+            if 0 <= i < len(bad) and not odd:  # one every other tick: a best-effort burst
+                clouds.publish(bad[i])      # could be lost
 
         probe.spin_for(DRIVE, every=every, period=0.02)
         cmd.publish(Twist())
@@ -127,8 +141,12 @@ def test_malformed_clouds_are_rejected_counted_and_the_diagnostics_filled(run, n
     for key in ('update_time_ms', 'update_time_ms_max', 'measurements_used',
                 'messages_rejected'):
         float(values[key])  # present, a plain decimal
-    assert int(values['messages_malformed']) == 3  # the three clouds ...
-    assert int(values['messages_rejected']) >= 3  # ... and any sample too late or gated
+    assert int(values['messages_malformed']) == 4  # the four clouds ...
+    assert int(values['messages_rejected']) >= 4  # ... and any sample too late or gated
+    named = [s for d in probe.messages['/diagnostics'] for s in d.status
+             if s.name == node and 'max_message_bytes' in s.message]
+    assert named, 'the huge cloud was not named in the diagnostics'
+    assert named[0].level == DiagnosticStatus.WARN and 'refused unread' in named[0].message
     assert int(values['measurements_used']) > DRIVE / 0.1
     assert 0.0 < float(values['update_time_ms']) <= float(values['update_time_ms_max'])
 
@@ -172,7 +190,7 @@ class _Fed:
         if command is not None:
             twist = Twist()
             twist.linear.x, twist.angular.z = command
-            self.node._on_cmd_vel(twist)
+            self.node._on_cmd_vel(0, twist, None)
         stamp = seconds_to_stamp(self.node.get_clock().now().nanoseconds * 1e-9)
         rb = landmark_measurement_np(pose, LANDMARKS[list(ids)])
         rb += self.rng.standard_normal(rb.shape) * [0.01, 0.001]

@@ -35,6 +35,12 @@ class Probe:
             self.times[topic].append(time.monotonic())
         self.node.create_subscription(msg_type, topic, record, qos)
 
+    def unsubscribe(self, topic: str) -> None:
+        """Stop recording ``topic`` (what was recorded stays)."""
+        for subscription in list(self.node.subscriptions):
+            if subscription.topic_name == self.node.resolve_topic_name(topic):
+                self.node.destroy_subscription(subscription)
+
     def publisher(self, topic: str, msg_type: type, qos: QoSProfile | int = 10):
         """Return a publisher on ``topic`` (created once)."""
         if topic not in self._publishers:
