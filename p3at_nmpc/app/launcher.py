@@ -20,6 +20,8 @@ from typing import IO, Mapping, Sequence
 
 import yaml
 
+from .params_file import RclDumper
+
 __all__ = ['EXECUTABLES', 'ros_environment', 'NodeSpec', 'NodeProcess', 'NodeGroup',
            'overrides_yaml']
 
@@ -52,8 +54,8 @@ def overrides_yaml(node_name: str, parameters: Mapping[str, object]) -> str:
     override a value that the main file sets in ``/**/NODE_NAME``.
     """
     values = {k: list(v) if isinstance(v, tuple) else v for k, v in parameters.items()}
-    return yaml.safe_dump({f'/**/{node_name}': {'ros__parameters': values}},
-                          default_flow_style=None)
+    return yaml.dump({f'/**/{node_name}': {'ros__parameters': values}}, Dumper=RclDumper,
+                     default_flow_style=None)
 
 
 @dataclass

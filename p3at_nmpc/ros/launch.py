@@ -8,6 +8,9 @@ order (controller first, so the robot stops; recorder last, so the bag holds the
 writes the report beside the bag: ``OUT/bag/``, ``OUT/*.png``, ``OUT/metrics.json``,
 ``OUT/logs/``.  This is a stand-in for ``ros2 launch`` where ROS 2 is installed from PyPI;
 ``launch/p3at_nmpc.launch.py`` is the same system for a full ROS 2 install.
+
+The parameter file, the overrides and the output directory are checked before anything
+starts; a refusal is one line and exit status 2.
 """
 
 from __future__ import annotations
@@ -26,8 +29,10 @@ from rclpy.signals import SignalHandlerOptions
 import yaml
 
 from ..app.launcher import NodeGroup, NodeSpec, ros_environment
-from ..app.nodes import add_system_arguments, default_params_file, NODE_NAMES, route_overrides
-from ..config import ConfigError
+from ..app.nodes import (add_system_arguments, default_params_file, NODE_NAMES, node_specs,
+                         route_overrides)
+from ..app.params_file import load_parameters
+from ..config import ConfigError, validate_value
 
 __all__ = ['add_arguments', 'run']
 
@@ -94,28 +99,56 @@ def _specs(args: argparse.Namespace, params: Path, overrides: dict[str, dict[str
     return specs
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run the system; return 0 if every node ran and stopped cleanly."""
+def _check_parameters(params: Path, overrides: dict[str, dict[str, Any]],
+                      namespace: str) -> None:
+    """Read the parameter file as each node will and check every value (ConfigError)."""
+    for node, node_overrides in overrides.items():
+        values = load_parameters([params], node, namespace or '/', node_overrides)
+        for name, spec in node_specs(node).items():
+            if name in values:
+                validate_value(spec, values[name])
+
+
+def _prepare(args: argparse.Namespace) -> tuple[Path, Path, dict[str, dict[str, Any]]]:
+    """
+    Check everything that can be checked before a node starts; create the output directory.
+
+    Return the parameter file, the output directory and the overrides per node; raise
+    :class:`ConfigError` with one line otherwise.
+    """
     params = args.params or default_params_file()
     stamp = datetime.now(timezone.utc).strftime('%Y%m%d-%H%M%S')
     out = (args.out or Path('out') / f'run-{stamp}').resolve()
     bag_dir = out / 'bag'
-    if bag_dir.exists():
-        print(f'error: {bag_dir} exists; choose another --out', file=sys.stderr)
-        return 2
-    estimator, controller = f'{args.estimator}_estimator', f'{args.controller}_controller'
+    if bag_dir.exists() and not (bag_dir.is_dir() and not any(bag_dir.iterdir())):
+        raise ConfigError(f'{bag_dir} exists and is not an empty directory; choose another '
+                          '--out')
+    overrides = route_overrides(args.overrides, ['p3at_recorder', 'p3at_plant',
+                                                 f'{args.estimator}_estimator',
+                                                 f'{args.controller}_controller'])
+    _check_parameters(params, overrides, args.namespace)
     try:
-        overrides = route_overrides(args.overrides, ['p3at_recorder', 'p3at_plant', estimator,
-                                                     controller])
+        out.mkdir(parents=True, exist_ok=True)
+        (out / 'launch.yaml').write_text(yaml.safe_dump({
+            'estimator': args.estimator, 'controller': args.controller, 'params': str(params),
+            'overrides': {n: {k: list(v) if isinstance(v, tuple) else v for k, v in o.items()}
+                          for n, o in overrides.items()},
+            'duration': args.duration, 'namespace': args.namespace}))
+    except OSError as err:
+        raise ConfigError(f'cannot write the output directory {out}: '
+                          f'{err.strerror or err}') from None
+    return params, out, overrides
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the system; return 0 if every node ran and stopped cleanly (2: refused at once)."""
+    try:
+        params, out, overrides = _prepare(args)
     except ConfigError as err:
         print(f'error: {err}', file=sys.stderr)
         return 2
-    out.mkdir(parents=True, exist_ok=True)
-    (out / 'launch.yaml').write_text(yaml.safe_dump({
-        'estimator': args.estimator, 'controller': args.controller, 'params': str(params),
-        'overrides': {n: {k: list(v) if isinstance(v, tuple) else v for k, v in o.items()}
-                      for n, o in overrides.items()},
-        'duration': args.duration, 'namespace': args.namespace}))
+    bag_dir = out / 'bag'
+    estimator, controller = f'{args.estimator}_estimator', f'{args.controller}_controller'
     env = ros_environment()
     print(f'p3at launch: {args.estimator.upper()} + {args.controller.upper()} over DDS '
           f'(ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}), '

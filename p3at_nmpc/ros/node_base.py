@@ -26,6 +26,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
+from ..app.params_file import check_ros_arguments
 from ..config import ConfigError, from_values, param_specs, ParamSpec, validate_value
 
 __all__ = ['ConfiguredNode', 'run_node', 'OK', 'WARN', 'ERROR', 'STALE']
@@ -191,15 +192,22 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> None
     """
     Run a node until Ctrl-C or SIGTERM, then exit: the body of every console script.
 
-    Our own signal handlers (not rclpy's) end the spin while the context is still valid, so
-    that :meth:`ConfiguredNode.on_shutdown` can still publish (a controller's zero command)
-    and close files (the recorder's bag); a second signal cannot interrupt that.  Exit
+    The ``--params-file`` files and ``-p`` values are checked before rcl parses them
+    (:func:`~p3at_nmpc.app.params_file.check_ros_arguments`: a hostile file is refused at
+    once instead of keeping rcl busy for minutes).  Our own signal handlers (not rclpy's)
+    end the spin while the context is still valid, so that
+    :meth:`ConfiguredNode.on_shutdown` can still publish (a controller's zero command) and
+    close files (the recorder's bag); a second signal cannot interrupt that.  Exit
     status: 0 after a clean stop; 2 for unreadable arguments or a bad parameter (one line on
     stderr, no traceback); 1 for an I/O error.
     """
+    args = sys.argv if args is None else args
     try:
-        rclpy.init(args=sys.argv if args is None else args,
-                   signal_handler_options=SignalHandlerOptions.NO)
+        check_ros_arguments(args)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except ConfigError as err:
+        print(f'error: {err}', file=sys.stderr)
+        sys.exit(2)
     except RuntimeError as err:  # rclpy's RCLError: the --ros-args do not parse
         print(f'error: {str(err).split(", at ")[0]}', file=sys.stderr)
         sys.exit(2)
