@@ -6,6 +6,10 @@ Start and stop the package's nodes as separate processes (no rclpy, no ros2 laun
 discovery kept on this host (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless already
 set).  Stopping sends SIGINT (the nodes close cleanly: the recorder finishes its bag, a
 controller commands zero), then SIGTERM, then SIGKILL, so that nothing is left behind.
+
+The launcher owns its nodes also when it cannot stop them: each node gets the launcher's
+process id in :data:`PARENT_PID_ENV`, and ``run_node`` stops the node cleanly once its parent
+is another process (the launcher was killed with ``kill -9`` and the node re-parented).
 """
 
 from __future__ import annotations
@@ -22,8 +26,14 @@ import yaml
 
 from .params_file import RclDumper
 
-__all__ = ['EXECUTABLES', 'ros_environment', 'NodeSpec', 'NodeProcess', 'NodeGroup',
-           'overrides_yaml']
+__all__ = ['EXECUTABLES', 'PARENT_PID_ENV', 'STOP_SIGNALS', 'ros_environment', 'NodeSpec',
+           'NodeProcess', 'NodeGroup', 'overrides_yaml']
+
+#: The environment variable holding the process id of the launcher that started a node.
+PARENT_PID_ENV = 'P3AT_PARENT_PID'
+
+#: The signals that stop a node or a launcher in order.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 #: Console-script name -> (module, node name), as declared in setup.py (DESIGN section 3).
 EXECUTABLES = {
@@ -110,9 +120,10 @@ class NodeProcess:
             overrides = self.log_path.with_suffix('.params.yaml')
             overrides.write_text(overrides_yaml(spec.node_name, spec.parameters))
         self._log: IO[bytes] = open(self.log_path, 'wb')
-        self.process = subprocess.Popen(spec.command(overrides), stdout=self._log,
-                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                        env=ros_environment(env), start_new_session=True)
+        self.process = subprocess.Popen(
+            spec.command(overrides), stdout=self._log, stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL, start_new_session=True,
+            env={**ros_environment(env), PARENT_PID_ENV: str(os.getpid())})
 
     @property
     def name(self) -> str:

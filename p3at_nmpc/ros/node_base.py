@@ -13,6 +13,7 @@ on ``/diagnostics`` every second.
 from __future__ import annotations
 
 import difflib
+import os
 import signal
 import sys
 from typing import Any, Callable, Mapping
@@ -26,10 +27,14 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
+from ..app.launcher import PARENT_PID_ENV, STOP_SIGNALS
 from ..app.params_file import check_ros_arguments
 from ..config import ConfigError, from_values, param_specs, ParamSpec, validate_value
 
 __all__ = ['ConfiguredNode', 'run_node', 'OK', 'WARN', 'ERROR', 'STALE']
+
+#: The longest a stop signal, or the death of the launcher, waits for the spin to see it [s].
+SPIN_PERIOD = 0.1
 
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
@@ -178,30 +183,64 @@ def _plain_text(value: Any) -> str:
 
 
 def _ignore_signals() -> None:
-    for signum in (signal.SIGINT, signal.SIGTERM):
+    for signum in STOP_SIGNALS:
         signal.signal(signum, signal.SIG_IGN)
 
 
 def _interrupt(signum: int, frame: Any) -> None:
-    """End the spin on the first SIGINT or SIGTERM; ignore later ones while shutting down."""
+    """End the spin on the first SIGINT, SIGTERM or SIGHUP; ignore later ones."""
     _ignore_signals()
     raise KeyboardInterrupt
 
 
+def _launcher_pid() -> int | None:
+    """Return the process id of the launcher that started this node, if one did."""
+    try:
+        return int(os.environ[PARENT_PID_ENV])
+    except (KeyError, ValueError):
+        return None
+
+
+def _spin(node: Node) -> None:
+    """
+    Spin until the context shuts down, or the launcher that started the node is gone.
+
+    Each wait lasts at most :data:`SPIN_PERIOD`: a Python signal handler runs only between
+    waits, so that a node whose executor never wakes (``use_sim_time`` and no ``/clock``)
+    would otherwise never see SIGINT or SIGTERM.  A node started by a launcher
+    (:data:`~p3at_nmpc.app.launcher.PARENT_PID_ENV`) whose parent is now another process
+    (the launcher was killed and the node re-parented) stops as if signalled.
+    """
+    launcher = _launcher_pid()
+    executor = rclpy.get_global_executor()
+    executor.add_node(node)
+    try:
+        while executor.context.ok():
+            executor.spin_once(timeout_sec=SPIN_PERIOD)
+            if launcher is not None and os.getppid() != launcher:
+                node.get_logger().warning(f'the launcher (process {launcher}) is gone: '
+                                          'stopping')
+                return
+    finally:
+        executor.remove_node(node)
+
+
 def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> None:
     """
-    Run a node until Ctrl-C or SIGTERM, then exit: the body of every console script.
+    Run a node until SIGINT (Ctrl-C), SIGTERM or SIGHUP, then exit: every console script.
 
     The ``--params-file`` files and ``-p`` values are checked before rcl parses them
     (:func:`~p3at_nmpc.app.params_file.check_ros_arguments`: a hostile file is refused at
     once instead of keeping rcl busy for minutes).  Our own signal handlers (not rclpy's)
     end the spin while the context is still valid, so that
     :meth:`ConfiguredNode.on_shutdown` can still publish (a controller's zero command) and
-    close files (the recorder's bag); a second signal cannot interrupt that.  Exit
-    status: 0 after a clean stop; 2 for unreadable arguments or a bad parameter (one line on
-    stderr, no traceback); 1 for an I/O error.
+    close files (the recorder's bag); a second signal cannot interrupt that.  Exit status: 0
+    after a clean stop (a signal, or the launcher gone); 2 for unreadable arguments or a bad
+    parameter (one line on stderr, no traceback); 1 for an I/O error.
     """
     args = sys.argv if args is None else args
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, _interrupt)
     try:
         check_ros_arguments(args)
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -211,13 +250,14 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> None
     except RuntimeError as err:  # rclpy's RCLError: the --ros-args do not parse
         print(f'error: {str(err).split(", at ")[0]}', file=sys.stderr)
         sys.exit(2)
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, _interrupt)
+    except KeyboardInterrupt:  # stopped before it started
+        rclpy.try_shutdown()
+        sys.exit(0)
     node = None
     status = 0
     try:
         node = factory()
-        rclpy.spin(node)
+        _spin(node)
     except ConfigError as err:
         print(f'error: {err}', file=sys.stderr)
         status = 2
