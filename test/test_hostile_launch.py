@@ -143,3 +143,31 @@ def test_a_launcher_killed_with_9_leaves_nodes_that_stop_themselves(launch):
     assert not any('Traceback' in log for log in logs.values()), logs
     assert all('the launcher (process' in log for log in logs.values()), logs
     _check_bag(run.out / 'bag')
+
+
+@pytest.mark.parametrize('signum', [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
+def test_a_signalled_launcher_stops_every_node_in_order_and_closes_the_bag(launch, signum):
+    run = launch('--duration', '120')
+    children = run.wait_running()
+    signalled = time.monotonic()
+    run.process.send_signal(signum)
+    if signum == signal.SIGTERM:  # more signals while it stops the nodes: ignored
+        time.sleep(0.3)
+        run.process.send_signal(signal.SIGINT)
+        run.process.send_signal(signal.SIGHUP)
+    status = run.process.wait(timeout=GONE_BOUND)
+    took = time.monotonic() - signalled
+    name = signal.Signals(signum).name
+    print(f'\n{name}: p3at launch exited {status} after {took:.2f} s')
+    output = run.output()
+    assert status == 128 + signum, output
+    assert not [pid for pid in children if _alive(pid)], children
+    assert 'Traceback' not in output, output
+    assert f'stopped by {name}: every node stopped, the bag is closed' in output, output
+    counts = _check_bag(run.out / 'bag')
+    read = read_bag(run.out / 'bag', ['/cmd_vel', '/ground_truth/odom'])
+    last_command_at, last_command = read['/cmd_vel'][-1]
+    assert (last_command.linear.x, last_command.angular.z) == (0.0, 0.0), last_command
+    # The controller stopped first: the plant ran on after its zero command, and the
+    # recorder, stopped last, recorded both.
+    assert read['/ground_truth/odom'][-1][0] > last_command_at, counts

@@ -10,29 +10,31 @@ controller commands zero), then SIGTERM, then SIGKILL, so that nothing is left b
 The launcher owns its nodes also when it cannot stop them: each node gets the launcher's
 process id in :data:`PARENT_PID_ENV`, and ``run_node`` stops the node cleanly once its parent
 is another process (the launcher was killed with ``kill -9`` and the node re-parented).
+:class:`StopSignals` turns SIGINT, SIGTERM and SIGHUP into one orderly stop of the launcher.
 """
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 import os
 from pathlib import Path
 import signal
 import subprocess
 import sys
-from typing import IO, Mapping, Sequence
+from typing import Any, IO, Iterator, Mapping, Sequence
 
 import yaml
 
 from .params_file import RclDumper
 
-__all__ = ['EXECUTABLES', 'PARENT_PID_ENV', 'STOP_SIGNALS', 'ros_environment', 'NodeSpec',
-           'NodeProcess', 'NodeGroup', 'overrides_yaml']
+__all__ = ['EXECUTABLES', 'PARENT_PID_ENV', 'STOP_SIGNALS', 'Interrupted', 'StopSignals',
+           'ros_environment', 'NodeSpec', 'NodeProcess', 'NodeGroup', 'overrides_yaml']
 
 #: The environment variable holding the process id of the launcher that started a node.
 PARENT_PID_ENV = 'P3AT_PARENT_PID'
 
-#: The signals that stop a node or a launcher in order.
+#: The signals that stop a node, or a launcher in order (it then exits with 128 + the number).
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 #: Console-script name -> (module, node name), as declared in setup.py (DESIGN section 3).
@@ -184,8 +186,9 @@ class NodeGroup:
         return [n for n in self.nodes if not n.alive()]
 
     def stop(self, timeout: float = 10.0, first: Sequence[str] = ()) -> dict[str, int]:
-        """Stop every node (those named in ``first`` before the rest); return exit codes."""
-        order = [n for n in self.nodes if n.name in first]
+        """Stop every node: those named in ``first`` in that order, then the rest in reverse."""
+        rank = {name: i for i, name in enumerate(first)}
+        order = sorted((n for n in self.nodes if n.name in rank), key=lambda n: rank[n.name])
         order += [n for n in reversed(self.nodes) if n not in order]
         return {n.name: n.stop(timeout) for n in order}
 
@@ -196,3 +199,76 @@ class NodeGroup:
     def __exit__(self, *exc: object) -> None:
         """Stop every node."""
         self.stop()
+
+
+class Interrupted(BaseException):
+    """A stop signal arrived while :meth:`StopSignals.interruptible` work was running."""
+
+    def __init__(self, signum: int) -> None:
+        """Remember which signal it was."""
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+class StopSignals:
+    """
+    Turn SIGINT, SIGTERM and SIGHUP into one orderly stop (a context manager).
+
+    The first signal is remembered in :attr:`signum`; the caller's loops look at
+    :attr:`requested` and stop what they do.  Inside :meth:`interruptible` it raises
+    :class:`Interrupted` as well, for long work with no loop to look (a report).  Later
+    signals are ignored, so that a second Ctrl-C cannot interrupt the stopping of the nodes.
+    The previous handlers are back on exit.
+    """
+
+    def __init__(self, signals: Sequence[int] = STOP_SIGNALS) -> None:
+        """Handle ``signals`` once entered."""
+        self.signals = tuple(signals)
+        self.signum: int | None = None
+        self._raise = False
+        self._previous: dict[int, Any] = {}
+
+    @property
+    def requested(self) -> bool:
+        """Return whether a stop signal arrived."""
+        return self.signum is not None
+
+    @property
+    def name(self) -> str:
+        """Return the name of the signal that arrived (``SIGTERM``)."""
+        return signal.Signals(self.signum).name if self.signum is not None else ''
+
+    @property
+    def exit_status(self) -> int:
+        """Return the exit status that says which signal stopped us: 128 + its number."""
+        return 128 + (self.signum or 0)
+
+    @contextlib.contextmanager
+    def interruptible(self) -> Iterator[None]:
+        """Raise :class:`Interrupted` in this block when a stop signal arrives (or arrived)."""
+        if self.signum is not None:
+            raise Interrupted(self.signum)
+        self._raise = True
+        try:
+            yield
+        finally:
+            self._raise = False
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.signum is not None:
+            return
+        self.signum = signum
+        if self._raise:
+            self._raise = False
+            raise Interrupted(signum)
+
+    def __enter__(self) -> 'StopSignals':
+        """Install the handlers."""
+        for signum in self.signals:
+            self._previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        """Put the previous handlers back."""
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)

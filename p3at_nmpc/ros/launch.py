@@ -10,7 +10,12 @@ writes the report beside the bag: ``OUT/bag/``, ``OUT/*.png``, ``OUT/metrics.jso
 ``launch/p3at_nmpc.launch.py`` is the same system for a full ROS 2 install.
 
 The parameter file, the overrides and the output directory are checked before anything
-starts; a refusal is one line and exit status 2.
+starts.  SIGINT (Ctrl-C), SIGTERM and SIGHUP stop the nodes in the same safe order, and a
+second signal does not interrupt that; the nodes also stop themselves should the launcher be
+killed with -9 (:data:`~p3at_nmpc.app.launcher.PARENT_PID_ENV`).  Exit status: 0 the run
+went through; 1 a node failed to start or stopped during the run; 2 refused before
+starting (one line says why); 128 + N stopped by signal N (130 SIGINT, 143 SIGTERM, 129
+SIGHUP) with every node stopped and the bag closed, and no report.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 import yaml
 
-from ..app.launcher import NodeGroup, NodeSpec, ros_environment
+from ..app.launcher import Interrupted, NodeGroup, NodeSpec, ros_environment, StopSignals
 from ..app.nodes import (add_system_arguments, default_params_file, NODE_NAMES, node_specs,
                          route_overrides)
 from ..app.params_file import load_parameters
@@ -56,9 +61,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 class _Monitor:
     """Watches ``/diagnostics`` in the launcher process to know which nodes are up."""
 
-    def __init__(self, namespace: str) -> None:
+    def __init__(self, namespace: str, signals: StopSignals) -> None:
         rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
         self.node = Node('p3at_launch_monitor')
+        self.signals = signals
         self.prefix = '/' + namespace.strip('/') + '/' if namespace.strip('/') else '/'
         self.latest: dict[str, dict[str, str]] = {}
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
@@ -69,8 +75,9 @@ class _Monitor:
                 self.latest[status.name] = {kv.key: kv.value for kv in status.values}
 
     def spin(self, seconds: float) -> None:
+        """Spin for ``seconds``, or until a stop signal arrives."""
         deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and not self.signals.requested:
             rclpy.spin_once(self.node, timeout_sec=min(0.1, max(0.0, deadline - time.monotonic())))
 
     def close(self) -> None:
@@ -141,31 +148,42 @@ def _prepare(args: argparse.Namespace) -> tuple[Path, Path, dict[str, dict[str, 
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the system; return 0 if every node ran and stopped cleanly (2: refused at once)."""
-    try:
-        params, out, overrides = _prepare(args)
-    except ConfigError as err:
-        print(f'error: {err}', file=sys.stderr)
-        return 2
+    """Run the system; return the exit status of the module docstring."""
+    with StopSignals() as signals:
+        try:
+            params, out, overrides = _prepare(args)
+        except ConfigError as err:
+            print(f'error: {err}', file=sys.stderr)
+            return 2
+        if signals.requested:
+            return signals.exit_status
+        return _launch(args, params, out, overrides, signals)
+
+
+def _launch(args: argparse.Namespace, params: Path, out: Path,
+            overrides: dict[str, dict[str, Any]], signals: StopSignals) -> int:
+    """Start the nodes, run, stop them in order, then report."""
     bag_dir = out / 'bag'
     estimator, controller = f'{args.estimator}_estimator', f'{args.controller}_controller'
     env = ros_environment()
     print(f'p3at launch: {args.estimator.upper()} + {args.controller.upper()} over DDS '
           f'(ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}), '
           f'params {params}, output {out}')
-    monitor = _Monitor(args.namespace)
+    monitor = _Monitor(args.namespace, signals)
     status = 0
     with NodeGroup(out / 'logs', env) as group:
         for spec in _specs(args, params, overrides, bag_dir):
             group.start(spec)
         wanted = {'p3at_recorder', 'p3at_plant', estimator, controller}
         start = time.monotonic()
-        while set(monitor.latest) < wanted and not group.failed():
+        while set(monitor.latest) < wanted and not group.failed() and not signals.requested:
             if time.monotonic() - start > args.startup_timeout:
                 break
             monitor.spin(0.2)
         missing = wanted - set(monitor.latest)
-        if missing or group.failed():
+        if signals.requested:
+            pass
+        elif missing or group.failed():
             for node in group.failed():
                 print(f'\nerror: {node.name} exited with status {node.process.returncode}:\n'
                       + node.output()[-2000:], file=sys.stderr)
@@ -178,37 +196,45 @@ def run(args: argparse.Namespace) -> int:
             print(f'  every node is up after {time.monotonic() - start:.1f} s; '
                   f'running {args.duration:g} s (Ctrl-C stops early)')
             status = _run_for(args.duration, monitor, group, controller)
-        codes = group.stop(first=STOP_ORDER)
+        codes = group.stop(first=STOP_ORDER)  # a second signal is ignored: it cannot cut this
     monitor.close()
     bad = {name: code for name, code in codes.items() if code not in (0, None)}
     if bad:
         print(f'warning: nodes exited with {bad}; logs in {out / "logs"}', file=sys.stderr)
     print(f'  bag: {bag_dir}')
+    if signals.requested:
+        print(f'  stopped by {signals.name}: every node stopped, the bag is closed; '
+              f'p3at report {bag_dir} writes its report')
+        return signals.exit_status
     if status == 0 and not args.no_report:
-        status = _report(bag_dir, out, args)
+        try:
+            with signals.interruptible():
+                status = _report(bag_dir, out, args)
+        except Interrupted:
+            print(f'  stopped by {signals.name} during the report; the bag is complete')
+            return signals.exit_status
     return status
 
 
 def _run_for(duration: float, monitor: _Monitor, group: NodeGroup, controller: str) -> int:
-    """Run until ``duration`` passes, a node dies or Ctrl-C; show progress as it goes."""
+    """Run until ``duration`` passes, a node dies or a stop signal; show progress as it goes."""
     start = time.monotonic()
     tty = sys.stdout.isatty()
     shown = -10.0
-    try:
-        while (elapsed := time.monotonic() - start) < duration:
-            monitor.spin(0.5)
-            if tty or elapsed - shown >= 10.0:
-                shown = elapsed
-                line = _progress(monitor, elapsed, duration, controller)
-                sys.stdout.write('\r' + line if tty else line + '\n')
-                sys.stdout.flush()
-            if group.failed():
-                names = ', '.join(n.name for n in group.failed())
-                print(f'\nerror: {names} stopped during the run', file=sys.stderr)
-                return 1
-    except KeyboardInterrupt:
-        print('\n  interrupted: stopping')
-    if tty:
+    while (elapsed := time.monotonic() - start) < duration and not monitor.signals.requested:
+        monitor.spin(0.5)
+        if tty or elapsed - shown >= 10.0:
+            shown = elapsed
+            line = _progress(monitor, elapsed, duration, controller)
+            sys.stdout.write('\r' + line if tty else line + '\n')
+            sys.stdout.flush()
+        if group.failed():
+            names = ', '.join(n.name for n in group.failed())
+            print(f'\nerror: {names} stopped during the run', file=sys.stderr)
+            return 1
+    if monitor.signals.requested:
+        print(f'\n  {monitor.signals.name}: stopping every node, the controller first')
+    elif tty:
         print()
     return 0
 
