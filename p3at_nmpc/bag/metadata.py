@@ -40,8 +40,14 @@ class TopicInfo:
 
 
 def bag_metadata(file_name: str, topics: Sequence[TopicInfo], counts: Mapping[str, int],
-                 start_ns: int, end_ns: int) -> dict[str, Any]:
-    """Return the v9 description of a one-file MCAP bag (times are log times in ns)."""
+                 start_ns: int, end_ns: int,
+                 custom_data: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """
+    Return the v9 description of a one-file MCAP bag (times are log times in ns).
+
+    ``custom_data`` (string to string, rosbag2's field for a recorder's own notes) is null
+    when empty, as rosbag2 writes it.
+    """
     total = sum(counts.get(t.name, 0) for t in topics)
     if total == 0:
         start_ns = end_ns = 0
@@ -66,7 +72,7 @@ def bag_metadata(file_name: str, topics: Sequence[TopicInfo], counts: Mapping[st
         'relative_file_paths': [file_name],
         'files': [{'path': file_name, 'starting_time': dict(starting_time),
                    'duration': dict(duration), 'message_count': total}],
-        'custom_data': None,
+        'custom_data': dict(custom_data) if custom_data else None,
         'ros_distro': ROS_DISTRO,
     }
 

@@ -6,13 +6,18 @@ so unreadable by rosbag2) and no ``metadata.yaml``.  :func:`repair` reads the fi
 record, keeps every complete chunk (the truncated tail is dropped), writes the same schemas,
 channels and messages into a complete MCAP through the same writer, regenerates
 ``metadata.yaml``, and then replaces the files by rename.  A complete bag is rewritten
-unchanged, so repairing twice is harmless.
+unchanged, so repairing twice is harmless.  The reserve file a killed recorder leaves
+(:data:`~.space.RESERVE_FILE`) is deleted first, which gives its room back to the repair.
+
+The repaired copy is written beside the original before it replaces it, so it needs about the
+bag's size free on the same disk; an error says so, and what to do, on one line.
 """
 
 from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass, field
+import errno
 import glob
 import os
 import shutil
@@ -30,9 +35,10 @@ import zstandard
 from .metadata import METADATA_FILE, TopicInfo
 from .msgdefs import MessageDefinition
 from .qos import parse_qos_profiles
+from .space import RESERVE_FILE
 from .writer import BagWriter
 
-__all__ = ['RepairError', 'RepairReport', 'add_arguments', 'main', 'repair', 'run']
+__all__ = ['RepairError', 'RepairReport', 'add_arguments', 'explain', 'main', 'repair', 'run']
 
 DESCRIPTION = ('Complete a rosbag2 MCAP bag whose recorder was killed (kill -9, power loss): '
                'keep every complete chunk, rewrite the summary and metadata.yaml.')
@@ -74,6 +80,10 @@ def repair(bag_dir: str | os.PathLike[str]) -> RepairReport:
     bag_dir = os.fspath(bag_dir)
     source = _find_mcap(bag_dir)
     report = RepairReport(bag_dir=bag_dir, file_name=os.path.basename(source))
+    try:
+        os.remove(os.path.join(bag_dir, RESERVE_FILE))
+    except FileNotFoundError:
+        pass
     tmp_dir = tempfile.mkdtemp(prefix='.repair-', dir=bag_dir)
     try:
         with BagWriter(tmp_dir, file_name=report.file_name) as writer:
@@ -166,6 +176,27 @@ def _describe(err: Exception) -> str:
     return f'{type(err).__name__}: {err}'.strip().rstrip(':')
 
 
+def explain(err: OSError, bag_dir: str) -> str:
+    """Return one line naming why the repair of ``bag_dir`` failed and what to do about it."""
+    cause = os.strerror(err.errno) if err.errno else (err.strerror or str(err))
+    where = f'cannot repair {bag_dir}: {cause.lower()}'
+    if err.errno in (errno.ENOSPC, errno.EDQUOT):
+        try:
+            need = sum(os.path.getsize(f) for f in glob.glob(os.path.join(
+                glob.escape(bag_dir), '*.mcap')))
+            stat = os.statvfs(bag_dir)
+            room = f' about {need} bytes free beside it ({stat.f_bavail * stat.f_frsize} free)'
+        except OSError:
+            room = ' about its size free beside it'
+        return (f'{where}: the repaired copy is written beside the bag and needs{room}; '
+                'free space on that disk, or copy the bag to a disk with room and repair '
+                'the copy')
+    if err.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+        return (f'{where} ({err.filename}): the repair writes into the bag directory; copy '
+                'the bag somewhere writable and repair the copy')
+    return f'{where}' + (f' ({err.filename})' if err.filename else '')
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the arguments of ``p3at bag-repair`` to ``parser``."""
     parser.add_argument('bag_dir', metavar='DIR', help='the bag directory')
@@ -175,8 +206,11 @@ def run(args: argparse.Namespace) -> int:
     """Repair ``args.bag_dir``, print what was kept (or one error line); return the status."""
     try:
         report = repair(args.bag_dir)
-    except (RepairError, OSError) as err:
+    except RepairError as err:
         print(f'error: {err}', file=sys.stderr)
+        return 1
+    except OSError as err:
+        print(f'error: {explain(err, args.bag_dir)}', file=sys.stderr)
         return 1
     print(report.summary())
     for topic, count in sorted(report.message_counts.items()):
