@@ -213,4 +213,10 @@
     # Period of writing received messages to disk [s]: a killed recorder loses at most the
     # messages of the last period (recover the rest with p3at bag-repair DIR).
     flush_period: 0.25
+    # Largest size of the bag, metadata.yaml included [bytes]: beyond it the recorder stops
+    # writing, closes the bag (valid) and reports ERROR, as on a full disk; 0: no limit.
+    max_bag_size: 0
+    # Bytes one topic's receive queue may hold (its depth: this over the largest message,
+    # 1 to 100): bounds the memory under a flood of large messages. 64 MiB.
+    queue_memory: 67108864
     # The bag directory ('output') is set per run: p3at launch --out, or -p output:=DIR.

@@ -29,7 +29,8 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SETTLE = 0.3      # s after the publisher saw the match, for the recorder's side of it
 FLUSH = 0.25      # s, the recorder's flush_period in these tests
 SLACK = 0.1       # s, delivery latency plus timer jitter on a loaded machine
-DIAGNOSTIC_KEYS = {'messages_recorded', 'topics', 'bytes_written', 'flushes'}
+DIAGNOSTIC_KEYS = {'messages_recorded', 'topics', 'bytes_written', 'flushes', 'messages_missed',
+                   'messages_dropped'}
 
 
 def _own_node(name):

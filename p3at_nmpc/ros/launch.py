@@ -27,7 +27,7 @@ import sys
 import time
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -67,12 +67,14 @@ class _Monitor:
         self.signals = signals
         self.prefix = '/' + namespace.strip('/') + '/' if namespace.strip('/') else '/'
         self.latest: dict[str, dict[str, str]] = {}
+        self.status: dict[str, tuple[bytes, str]] = {}  # node name -> (level, message)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
             if status.hardware_id == self.prefix + status.name:
                 self.latest[status.name] = {kv.key: kv.value for kv in status.values}
+                self.status[status.name] = (status.level, status.message)
 
     def spin(self, seconds: float) -> None:
         """Spin for ``seconds``, or until a stop signal arrives."""
@@ -201,6 +203,9 @@ def _launch(args: argparse.Namespace, params: Path, out: Path,
     bad = {name: code for name, code in codes.items() if code not in (0, None)}
     if bad:
         print(f'warning: nodes exited with {bad}; logs in {out / "logs"}', file=sys.stderr)
+    level, message = monitor.status.get('p3at_recorder', (DiagnosticStatus.OK, ''))
+    if level == DiagnosticStatus.ERROR:
+        print(f'warning: the recorder reported: {message}', file=sys.stderr)
     print(f'  bag: {bag_dir}')
     if signals.requested:
         print(f'  stopped by {signals.name}: every node stopped, the bag is closed; '
