@@ -251,6 +251,12 @@ def _require_equal_lengths(names: Sequence[str], *lists: Sequence[Any]) -> None:
         raise ConfigError(f'parameters {", ".join(names)} must have equal lengths: {detail}')
 
 
+#: Every position of the world is within +-WORLD [m] (and so are the angles of a pose list):
+#: 10 km, where double precision still resolves nanometres.  Without a range, an
+#: initial_pose of 1e300 was accepted and the estimator never localised.
+WORLD = 1e4
+
+
 @dataclass(frozen=True)
 class SharedConfig:
     """
@@ -265,26 +271,31 @@ class SharedConfig:
     seed: int = param(1, 'seed of the plant noise generator', lo=0, hi=2**31 - 1,
                       runtime=False)
     initial_pose: tuple[float, ...] = param(
-        (2.3, 0.0, 1.7707963267948966), "the plant's true start [x m, y m, theta rad]",
-        length=3, runtime=False)
+        (2.3, 0.0, 1.7707963267948966), "the plant's true start [x m, y m, theta rad]; like "
+        'every position of the world within +-1e4 m (one range holds the list: theta too)',
+        length=3, lo=-WORLD, hi=WORLD, runtime=False)
     initial_estimate: tuple[float, ...] = param(
         (2.0, 0.0, 1.5707963267948966), "the estimators' prior mean [x m, y m, theta rad]",
-        length=3, runtime=False)
+        length=3, lo=-WORLD, hi=WORLD, runtime=False)
     initial_covariance: tuple[float, ...] = param(
-        (0.1, 0.1, 0.1), 'diagonal of the prior covariance Sigma_0 [m^2, m^2, rad^2] (Table I)',
-        length=3, lo=0.0, lo_open=True, runtime=False)
+        (0.1, 0.1, 0.1), 'diagonal of the prior covariance Sigma_0 [m^2, m^2, rad^2] (Table I); '
+        'at most 1e4: a standard deviation of 100 m says nothing more in a 1e4 m world',
+        length=3, lo=0.0, lo_open=True, hi=1e4, runtime=False)
     landmarks_x: tuple[float, ...] = param(
-        (4.0, -4.0, -4.0, 4.0), 'landmark x positions [m]', name='landmarks.x', kind='floats')
+        (4.0, -4.0, -4.0, 4.0), 'landmark x positions [m]', name='landmarks.x', kind='floats',
+        lo=-WORLD, hi=WORLD)
     landmarks_y: tuple[float, ...] = param(
-        (4.0, 4.0, -4.0, -4.0), 'landmark y positions [m]', name='landmarks.y', kind='floats')
+        (4.0, 4.0, -4.0, -4.0), 'landmark y positions [m]', name='landmarks.y', kind='floats',
+        lo=-WORLD, hi=WORLD)
     obstacles_x: tuple[float, ...] = param(
         (-2.0,), 'circular obstacle centres, x [m]; empty: none', name='obstacles.x',
-        kind='floats')
+        kind='floats', lo=-WORLD, hi=WORLD)
     obstacles_y: tuple[float, ...] = param(
-        (0.0,), 'circular obstacle centres, y [m]', name='obstacles.y', kind='floats')
+        (0.0,), 'circular obstacle centres, y [m]', name='obstacles.y', kind='floats',
+        lo=-WORLD, hi=WORLD)
     obstacles_radius: tuple[float, ...] = param(
         (0.3,), 'circular obstacle radii r_o [m]', name='obstacles.radius', kind='floats',
-        lo=0.0, lo_open=True)
+        lo=0.0, lo_open=True, hi=100.0)
     obstacles_epsilon: tuple[float, ...] = param(
         (), 'relative back-off eps of (19) per obstacle; empty: obstacle_epsilon for all',
         name='obstacles.epsilon', kind='floats', lo=0.0, hi=10.0)
@@ -295,7 +306,7 @@ class SharedConfig:
                                  runtime=False)
     trajectory_center: tuple[float, ...] = param(
         (0.0, 0.0), 'circle / figure-eight centre [m]', name='trajectory.center', length=2,
-        runtime=False)
+        lo=-WORLD, hi=WORLD, runtime=False)
     trajectory_radius: float = param(2.0, 'circle radius; figure-eight half-size [m]',
                                      name='trajectory.radius', lo=0.0, lo_open=True, hi=1e4,
                                      runtime=False)
@@ -304,9 +315,10 @@ class SharedConfig:
                                     runtime=False)
     trajectory_waypoints_x: tuple[float, ...] = param(
         (), 'waypoints x [m] (kind waypoints, at least 3)', name='trajectory.waypoints.x',
-        kind='floats', runtime=False)
+        kind='floats', lo=-WORLD, hi=WORLD, runtime=False)
     trajectory_waypoints_y: tuple[float, ...] = param(
-        (), 'waypoints y [m]', name='trajectory.waypoints.y', kind='floats', runtime=False)
+        (), 'waypoints y [m]', name='trajectory.waypoints.y', kind='floats', lo=-WORLD,
+        hi=WORLD, runtime=False)
     trajectory_closed: bool = param(True, 'waypoints: close the curve into a loop',
                                     name='trajectory.closed', runtime=False)
     sigma_range: float = param(0.01, 'range noise s_R [m] (Table I)', name='noise.sigma_range',

@@ -31,13 +31,15 @@ __all__ = ['PlantConfig', 'ClockConfig', 'Plant']
 class PlantConfig:
     """Parameters of the simulated P3-AT that only the plant reads."""
 
-    rate: float = param(100.0, 'integration rate of the true state [Hz]', lo=1.0, hi=10000.0,
+    rate: float = param(100.0, 'integration rate of the true state [Hz]; at most 1 kHz, what '
+                        'the node sustains beside the whole system on 2 cores (measured '
+                        '81-99 % of 1 kHz, 57-99 % of 2 kHz)', lo=1.0, hi=1000.0,
                         runtime=False)
     cmd_vel_timeout: float = param(
         0.5, 'no valid cmd_vel for this long stops the robot [s] (a P3-AT driver watchdog)',
         lo=0.0, lo_open=True, hi=60.0)
     max_range: float = param(0.0, 'landmarks farther than this are not seen [m]; 0: no limit',
-                             name='sensors.max_range', lo=0.0, hi=1e6)
+                             name='sensors.max_range', lo=0.0, hi=1e4)
     field_of_view: float = param(
         6.283185307179586, 'landmarks outside +-fov/2 of the heading are not seen [rad]',
         name='sensors.field_of_view', lo=0.0, lo_open=True, hi=6.283185307179586)

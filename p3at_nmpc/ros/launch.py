@@ -13,9 +13,10 @@ The parameter file, the overrides and the output directory are checked before an
 starts.  SIGINT (Ctrl-C), SIGTERM and SIGHUP stop the nodes in the same safe order, and a
 second signal does not interrupt that; the nodes also stop themselves should the launcher be
 killed with -9 (:data:`~p3at_nmpc.app.launcher.PARENT_PID_ENV`).  Exit status: 0 the run
-went through; 1 a node failed to start or stopped during the run; 2 refused before
-starting (one line says why); 128 + N stopped by signal N (130 SIGINT, 143 SIGTERM, 129
-SIGHUP) with every node stopped and the bag closed, and no report.
+went through and gave metrics; 1 a node failed to start or stopped during the run, or the
+run gave no usable metrics; 2 refused before starting (one line says why); 128 + N stopped
+by signal N (130 SIGINT, 143 SIGTERM, 129 SIGHUP) with every node stopped and the bag
+closed, and no report.
 """
 
 from __future__ import annotations
@@ -244,10 +245,20 @@ def _run_for(duration: float, monitor: _Monitor, group: NodeGroup, controller: s
     return 0
 
 
+#: Metrics without which a run says nothing: no reference or no estimate was recorded.
+USABLE_METRICS = ('tracking_rms_m', 'localisation_position_mm')
+
+
 def _report(bag_dir: Path, out: Path, args: argparse.Namespace) -> int:
+    """Write the report; return 1 (with one line saying why) if it has no usable metrics."""
+    from ..bag.reader import BagReadError
     from ..report import report_bag  # matplotlib only when a report is asked for
-    metrics = report_bag(bag_dir, out, namespace=args.namespace,
-                         title=f'{args.estimator.upper()}-{args.controller.upper()} over DDS')
+    try:
+        metrics = report_bag(bag_dir, out, namespace=args.namespace,
+                             title=f'{args.estimator.upper()}-{args.controller.upper()} over DDS')
+    except BagReadError as err:
+        print(f'error: {err}', file=sys.stderr)
+        return 1
     print(f'  figures and metrics: {out}')
     headline = ('tracking_rms_m', 'path_rms_m', 'free_space_rms_m', 'localisation_position_mm',
                 'localisation_theta_mrad', 'nees_mean', 'min_clearance_m', 'collisions',
@@ -256,4 +267,10 @@ def _report(bag_dir: Path, out: Path, args: argparse.Namespace) -> int:
     for key in headline:
         if key in metrics:
             print(f'    {key:26s} {metrics[key]}')
+    missing = [key for key in USABLE_METRICS if metrics.get(key) is None]
+    if missing:
+        print(f'error: the run gave no usable metrics ({", ".join(missing)} None): the bag '
+              'holds no tracked reference or no estimate; did the estimator localise? '
+              f'(logs in {out / "logs"})', file=sys.stderr)
+        return 1
     return 0
