@@ -17,10 +17,10 @@ writes a complete bag of what was kept.
 
 from __future__ import annotations
 
-import contextlib
 import os
-from typing import Any, BinaryIO, Iterator
+from typing import Any, BinaryIO
 
+from mcap.opcode import Opcode
 from mcap.writer import CompressionType, Writer
 
 from .metadata import bag_metadata, dump_metadata, TopicInfo, write_metadata_file
@@ -36,6 +36,7 @@ _U32 = 2**32
 _U64 = 2**64
 #: Bytes of the summary per chunk index (and per channel in it), and around it.
 _CHUNK_INDEX_BYTES, _CHANNEL_INDEX_BYTES, _CLOSING_BYTES = 80, 10, 8192
+_CHUNK_OPCODE = bytes([Opcode.CHUNK])
 
 
 def mcap_file_name(bag_dir: str | os.PathLike[str]) -> str:
@@ -44,15 +45,18 @@ def mcap_file_name(bag_dir: str | os.PathLike[str]) -> str:
 
 
 class _Tally:
-    """The bag file as the MCAP writer sees it: writes pass through, their bytes counted."""
+    """The bag file as the MCAP writer sees it: writes pass through, bytes and chunks counted."""
 
     def __init__(self, file: BinaryIO) -> None:
         self.file = file
         self.position = 0
+        self.chunks = 0
 
     def write(self, data: bytes) -> int:
         self.file.write(data)
         self.position += len(data)
+        if data[:1] == _CHUNK_OPCODE:  # the MCAP writer writes a chunk record on its own
+            self.chunks += 1
         return len(data)
 
     def tell(self) -> int:
@@ -97,7 +101,6 @@ class BagWriter:
         self._file.flush()
         self._definition_bytes = 0   # schemas and channels, repeated in the summary
         self._metadata_bytes = 0     # the metadata text, written twice at close
-        self._chunks = 0
         #: Written into ``custom_data`` of the metadata at close (string to string).
         self.custom_data: dict[str, str] = {}
         self._topics: dict[str, TopicInfo] = {}
@@ -125,11 +128,11 @@ class BagWriter:
         """Return a bound on the bytes that closing writes: summary, record, metadata.yaml."""
         per_chunk = _CHUNK_INDEX_BYTES + _CHANNEL_INDEX_BYTES * len(self._channels)
         return (_CLOSING_BYTES + 2 * (self._definition_bytes + self._metadata_bytes)
-                + (self._chunks + 1) * per_chunk)
+                + (self._tally.chunks + 1) * per_chunk)
 
-    def _writing(self, size: int) -> contextlib.AbstractContextManager[None]:
+    def _secure(self, size: int) -> None:
         """
-        Secure the room of adding ``size`` bytes (BagFullError), then count the chunks.
+        Secure the room of adding ``size`` bytes and of closing after it (BagFullError).
 
         The MCAP writer holds at most CHUNK_SIZE bytes before an addition, and writes them
         with the addition, a 49-byte chunk header and message indexes of 16 bytes per
@@ -137,17 +140,6 @@ class BagWriter:
         """
         bound = 2 * (CHUNK_SIZE + size) + 4096 + 16 * len(self._channels)
         self._space.secure(self._tally.position + bound, self._closing_size())
-        return self._counting_chunks()
-
-    @contextlib.contextmanager
-    def _counting_chunks(self) -> Iterator[None]:
-        """Count the chunk written in the block, if any (the MCAP writer writes one at most)."""
-        start = self._tally.position
-        try:
-            yield
-        finally:
-            if self._tally.position != start:
-                self._chunks += 1
 
     def add_topic(self, topic: TopicInfo) -> None:
         """Register a topic (its schema once per type); re-adding the same topic is a no-op."""
@@ -163,14 +155,14 @@ class BagWriter:
         metadata = {'offered_qos_profiles': dump_qos_profiles(topic.offered_qos),
                     'topic_type_hash': definition.type_hash}
         size = len(schema) + len(topic.name) + sum(map(len, metadata.values())) + 256
-        with self._writing(size):
-            schema_id = self._schemas.get(definition.type_name)
-            if schema_id is None:
-                schema_id = self._mcap.register_schema(definition.type_name,
-                                                       definition.encoding, schema)
-                self._schemas[definition.type_name] = schema_id
-            self._channels[topic.name] = self._mcap.register_channel(topic.name, 'cdr',
-                                                                     schema_id, metadata)
+        self._secure(size)
+        schema_id = self._schemas.get(definition.type_name)
+        if schema_id is None:
+            schema_id = self._mcap.register_schema(definition.type_name, definition.encoding,
+                                                   schema)
+            self._schemas[definition.type_name] = schema_id
+        self._channels[topic.name] = self._mcap.register_channel(topic.name, 'cdr', schema_id,
+                                                                 metadata)
         self._topics[topic.name] = topic
         self.counts[topic.name] = 0
         self._definition_bytes += size
@@ -194,8 +186,8 @@ class BagWriter:
             raise ValueError(f'log time {log_time_ns} of a message on {topic} is negative')
         publish = publish_time_ns if publish_time_ns is not None and 0 <= publish_time_ns < _U64 \
             else log_time_ns
-        with self._writing(len(data)):
-            self._mcap.add_message(channel, log_time_ns, bytes(data), publish, sequence % _U32)
+        self._secure(len(data))
+        self._mcap.add_message(channel, log_time_ns, bytes(data), publish, sequence % _U32)
         self.counts[topic] += 1
         self.message_count += 1
         self._pending += 1
@@ -208,8 +200,7 @@ class BagWriter:
         self._check_open()
         if not self._pending:
             return False
-        with self._counting_chunks():
-            self._mcap.flush()
+        self._mcap.flush()
         self._pending = 0
         self.flush_count += 1
         return True
