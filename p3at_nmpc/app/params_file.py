@@ -223,16 +223,16 @@ def check_yaml_text(text: str, source: str, limits: Limits = LIMITS) -> None:
                 lengths.pop()
                 is_map.pop()
     except yaml.YAMLError as err:
-        raise ConfigError(_yaml_error(err, source)) from None
+        raise ConfigError(_yaml_error(err, source, limits)) from None
 
 
-def _yaml_error(err: yaml.YAMLError, source: str) -> str:
+def _yaml_error(err: yaml.YAMLError, source: str, limits: Limits = LIMITS) -> str:
     """Return a PyYAML error (its message spans lines) as one line with its position."""
     if isinstance(err, yaml.MarkedYAMLError):
         where = _where(source, err.problem_mark or err.context_mark)
         reason = ' '.join(str(err.problem or err.context or 'unreadable').split())
         if 'nesting depth' in reason:  # libyaml's own limit (1000), met while scanning ahead
-            return f'{where}: nested deeper than {LIMITS.max_depth} levels (the limit)'
+            return f'{where}: nested deeper than {limits.max_depth} levels (the limit)'
         return f'{where}: not YAML: {reason}'
     return f'{source or "value"}: not YAML: {" ".join(str(err).split())}'
 

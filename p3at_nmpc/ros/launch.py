@@ -184,9 +184,7 @@ def _launch(args: argparse.Namespace, params: Path, out: Path,
                 break
             monitor.spin(0.2)
         missing = wanted - set(monitor.latest)
-        if signals.requested:
-            pass
-        elif missing or group.failed():
+        if (missing or group.failed()) and not signals.requested:
             for node in group.failed():
                 print(f'\nerror: {node.name} exited with status {node.process.returncode}:\n'
                       + node.output()[-2000:], file=sys.stderr)
@@ -195,7 +193,7 @@ def _launch(args: argparse.Namespace, params: Path, out: Path,
                       f'{time.monotonic() - start:.0f} s (logs in {out / "logs"})',
                       file=sys.stderr)
             status = 1
-        else:
+        elif not signals.requested:
             print(f'  every node is up after {time.monotonic() - start:.1f} s; '
                   f'running {args.duration:g} s (Ctrl-C stops early)')
             status = _run_for(args.duration, monitor, group, controller)
