@@ -234,6 +234,7 @@ def test_a_weaker_publisher_is_recorded_and_a_mixed_topic_refused(node, other_no
         wait_matched(proc, tmp_path, reliable)
         for i in range(10):
             reliable.publish(twist(i))
+        time.sleep(0.5)  # taken before the weaker publisher makes the recorder subscribe anew
         best_effort = node.create_publisher(
             Twist, 'cmd_vel', QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
         wait_matched(proc, tmp_path, best_effort, reliable)
