@@ -6,7 +6,6 @@ only once the recorder's subscription has matched (``get_subscription_count``, p
 settle time for the recorder's side of the match, ros-toolchain note G8).
 """
 
-import os
 import signal
 import subprocess
 import sys
@@ -20,16 +19,17 @@ import rclpy
 from rclpy.context import Context
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
+from support.processes import module_env
 from visualization_msgs.msg import Marker, MarkerArray
 import yaml
 
 pytestmark = pytest.mark.ros
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SETTLE = 0.3      # s after the publisher saw the match, for the recorder's side of it
 FLUSH = 0.25      # s, the recorder's flush_period in these tests
 SLACK = 0.1       # s, delivery latency plus timer jitter on a loaded machine
-DIAGNOSTIC_KEYS = {'messages_recorded', 'topics', 'bytes_written', 'flushes'}
+DIAGNOSTIC_KEYS = {'messages_recorded', 'topics', 'bytes_written', 'flushes', 'messages_missed',
+                   'messages_dropped'}
 
 
 def _own_node(name):
@@ -55,8 +55,7 @@ def other_node():
 
 def start_recorder(tmp_path, *ros_args):
     """Start ``python -m p3at_nmpc.ros.recorder_node --ros-args ...`` with logs in tmp_path."""
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        p for p in (REPO, os.environ.get('PYTHONPATH')) if p))
+    env = module_env()
     log = open(tmp_path / 'recorder.log', 'wb')
     proc = subprocess.Popen(
         [sys.executable, '-m', 'p3at_nmpc.ros.recorder_node', '--ros-args', *ros_args],
@@ -233,6 +232,7 @@ def test_a_weaker_publisher_is_recorded_and_a_mixed_topic_refused(node, other_no
         wait_matched(proc, tmp_path, reliable)
         for i in range(10):
             reliable.publish(twist(i))
+        time.sleep(0.5)  # taken before the weaker publisher makes the recorder subscribe anew
         best_effort = node.create_publisher(
             Twist, 'cmd_vel', QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
         wait_matched(proc, tmp_path, best_effort, reliable)
