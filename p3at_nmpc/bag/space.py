@@ -33,7 +33,7 @@ RESERVE_FILE = '.p3at_reserve'
 #: Blocks of the MCAP file are allocated this far ahead of what is written [bytes].
 ALLOCATION_STEP = 1 << 20
 
-_KEEP_SIZE, _PUNCH_HOLE = 1, 2  # FALLOC_FL_KEEP_SIZE, FALLOC_FL_PUNCH_HOLE (linux/falloc.h)
+_KEEP_SIZE = 1  # FALLOC_FL_KEEP_SIZE (linux/falloc.h)
 _FULL = (errno.ENOSPC, errno.EDQUOT)
 _UNSUPPORTED = (errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL)
 
@@ -159,9 +159,14 @@ class SpaceKeeper:
                 pass
 
     def trim(self, size: int) -> None:
-        """Give back the blocks allocated beyond the file's final ``size``."""
+        """
+        Give back the blocks allocated beyond the file's final ``size``.
+
+        Truncating to the size the file has frees them (a hole punched beyond the end of the
+        file would not: ext4 clamps the hole to the file's size).
+        """
         if self._ahead and self._allocated > size:
             try:
-                _fallocate(self._fd, _PUNCH_HOLE | _KEEP_SIZE, size, self._allocated - size)
+                os.ftruncate(self._fd, max(size, os.fstat(self._fd).st_size))  # never shorter
             except OSError:
                 pass  # the blocks stay allocated until the file is deleted: no harm to the bag

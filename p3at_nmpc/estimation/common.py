@@ -9,9 +9,7 @@ What the EKF and the MHE share around their mathematics: inputs, time and counte
   the P3-AT does, so the estimators predict with what the wheels were asked to do.
 - :class:`EstimatorStats` holds the counters the nodes publish in ``/diagnostics``
   (the gate's and the re-initialisations' among them,
-  :mod:`p3at_nmpc.estimation.consistency`);
-  :class:`EstimatorNodeConfig` the parameters of their message handling (here, without
-  rclpy, so that the tools can read every node's schema).
+  :mod:`p3at_nmpc.estimation.consistency`).
 """
 
 from __future__ import annotations
@@ -21,28 +19,11 @@ import math
 
 import numpy as np
 
-from ..config import param, SharedConfig
+from ..config import SharedConfig
 from ..interfaces import Measurement
 
-__all__ = ['EstimatorNodeConfig', 'EstimatorStats', 'pack_measurement', 'has_elements',
+__all__ = ['EstimatorStats', 'pack_measurement', 'has_elements',
            'checked_command', 'initial_state', 'checked_prior', 'stamp_tolerance']
-
-
-@dataclass(frozen=True)
-class EstimatorNodeConfig:
-    """Parameters of how ``ekf_node`` and ``mhe_node`` handle messages (the same in both)."""
-
-    pair_timeout: float = param(
-        0.05, 'the heading and the landmarks of one stamp are fused together; one waits at '
-        'most this long for the other [s] (0: fuse every message at once)', lo=0.0, hi=1.0,
-        runtime=False)
-    cmd_vel_timeout: float = param(
-        0.5, 'a command older than this counts as a stop, as the P3-AT watchdog does [s] '
-        "(set it to the plant's cmd_vel_timeout)", lo=0.0, lo_open=True, hi=60.0)
-    max_stamp_ahead: float = param(
-        1.0, "a sample stamped more than this ahead of the node's clock is refused: fused, it "
-        'would make every later, rightly stamped sample too old to use [s]', lo=0.0,
-        lo_open=True, hi=1e6)
 
 
 @dataclass

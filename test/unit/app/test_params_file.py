@@ -83,12 +83,14 @@ def test_section_patterns_apply_as_rcl_applies_them(tmp_path, pattern, namespace
     assert ('hit' in load_parameters([path], 'q', namespace)) is applies
 
 
-def test_an_empty_section_and_an_empty_file_set_nothing(tmp_path):
+def test_an_empty_file_sets_nothing_and_an_empty_section_is_refused_as_rcl_refuses_it(tmp_path):
     empty = tmp_path / 'empty.yaml'
     empty.write_text('')
-    blank = _file(tmp_path, 'blank.yaml', {'/**': {'ros__parameters': None}})
-    assert load_parameters([empty, blank], 'q') == {}
+    assert load_parameters([empty], 'q') == {}
     assert load_parameters([empty], 'q', overrides={'x': 1}) == {'x': 1}
+    blank = _file(tmp_path, 'blank.yaml', {'/**': {'ros__parameters': None}})
+    with pytest.raises(ConfigError, match="'ros__parameters' of section '/\\*\\*' must be a "):
+        load_parameters([blank], 'q')
 
 
 @pytest.mark.parametrize('document, words', [
@@ -127,7 +129,6 @@ def test_an_assignment_splits_at_the_first_equals_sign(text, value):
     ('a\tb=3', 'expected NAME=VALUE'),
     ('x=[1,', "cannot read the value of 'x'"),
     ('x={a: 1', "cannot read the value of 'x'"),
-    ('x=' + '9' * 5000, "cannot read the value of 'x'"),
 ])
 def test_an_unreadable_assignment_is_one_line(text, words):
     with pytest.raises(ConfigError, match=words) as err:
@@ -136,17 +137,10 @@ def test_an_unreadable_assignment_is_one_line(text, words):
 
 
 #: rcl types a scalar by strtol, then strtod, else string (rcl_yaml_param_parser), so
-#: ``1e3`` is a double and ``1_000`` a string to every node; PyYAML's YAML 1.1 reads them the
-#: other way round.  A file the nodes accept is then refused by ``p3at sim`` (``'1e-2'`` is
-#: not a number) and the other way round.
-_SCALARS = pytest.mark.xfail(strict=True, reason='BUG: params_file types scalars by YAML 1.1 '
-                             "(PyYAML), not as rcl does: '1e3' stays a string, '1_000' "
-                             'becomes 1000')
-
-
-@_SCALARS
+#: ``1e3`` is a double and ``1_000`` a string to every node (PyYAML's YAML 1.1 reads them the
+#: other way round): the tools read a file as the nodes do.
 @pytest.mark.parametrize('text, rcl_value', [('1e3', 1000.0), ('1e-2', 0.01),
-                                             ('1_000', '1_000')])
+                                             ('1_000', '1_000'), ('9' * 5000, '9' * 5000)])
 def test_scalars_are_typed_as_rcl_types_them(tmp_path, text, rcl_value):
     path = tmp_path / 'p.yaml'
     path.write_text(f'/**:\n  ros__parameters:\n    x: {text}\n')

@@ -8,12 +8,11 @@ counters, and the schema of their message handling.
 import math
 
 import numpy as np
-from p3at_nmpc.config import param_specs, SharedConfig
-from p3at_nmpc.estimation.common import (checked_command, checked_prior, EstimatorNodeConfig,
-                                         EstimatorStats, has_elements, initial_state,
-                                         pack_measurement, stamp_tolerance)
+from p3at_nmpc.config import SharedConfig
+from p3at_nmpc.estimation.common import (checked_command, checked_prior, EstimatorStats,
+                                         has_elements, initial_state, pack_measurement,
+                                         stamp_tolerance)
 from p3at_nmpc.interfaces import Measurement
-from p3at_nmpc.loop.estimator_loop import EstimatorLoopConfig
 import pytest
 
 SHARED = SharedConfig()
@@ -129,8 +128,3 @@ def test_two_stamps_a_thousandth_of_a_sample_apart_are_one_sample():
 def test_counters_start_at_zero():
     stats = EstimatorStats()
     assert all(value == 0 for value in vars(stats).values()) and len(vars(stats)) == 6
-
-
-def test_the_node_schema_here_is_the_one_the_roster_s_loop_declares():
-    # both estimator nodes declare EstimatorLoopConfig; this copy must not drift from it
-    assert list(param_specs(EstimatorNodeConfig)) == list(param_specs(EstimatorLoopConfig))
