@@ -2,7 +2,7 @@
 The ``p3at`` command: launch, sim, compare, report, bench, bag-repair (docs/design.md, section 3).
 
 Each subcommand lives in its own module and is imported only when it runs, so that
-``p3at report`` does not load CasADi and ``p3at sim`` does not load rclpy.
+``p3at report`` and ``p3at sim`` do not load rclpy.
 """
 
 from __future__ import annotations

@@ -28,7 +28,6 @@ inside ``rclpy.init``, or PyYAML would recurse or expand aliases without bound.
 from __future__ import annotations
 
 from dataclasses import dataclass
-import fnmatch
 import math
 import os
 import re
@@ -310,13 +309,16 @@ def _flatten(values: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     return flat
 
 
-def _matches(pattern: str, fqn: str, node_name: str) -> bool:
-    """Return whether a YAML section key applies to the node with fully qualified name ``fqn``."""
-    if pattern == node_name or pattern == fqn:
-        return True
-    if not pattern.startswith('/'):
-        pattern = '/' + pattern
-    regex = fnmatch.translate(pattern.replace('/**', '\0')).replace('\0', '(/.*)?')
+def _matches(pattern: str, fqn: str) -> bool:
+    """
+    Return whether a YAML section key applies to the node with fully qualified name ``fqn``.
+
+    As rcl reads it: a key without a leading ``/`` is absolute all the same (``q`` is
+    ``/q``, the root namespace's); ``*`` stands for one name, ``**`` for any number of them.
+    """
+    tokens = pattern.strip('/').split('/')
+    regex = ''.join('(?:/[^/]+)*' if t == '**' else '/' + re.escape(t).replace(r'\*', '[^/]*')
+                    for t in tokens)
     return bool(re.fullmatch(regex, fqn))
 
 
@@ -341,7 +343,7 @@ def load_parameters(paths: Sequence[str | os.PathLike], node_name: str,
         specific = [k for k in document if '*' not in str(k)]
         for key in generic + specific:  # a node's own section wins over wildcards
             section = document[key]
-            if not _matches(str(key), fqn, node_name):
+            if not _matches(str(key), fqn):
                 continue
             if not isinstance(section, Mapping) or 'ros__parameters' not in section:
                 raise ConfigError(f"{path}: section '{key}' lacks 'ros__parameters'")

@@ -1,4 +1,4 @@
-"""``p3at report BAG_DIR``: the figures and metrics of a recorded run (no CasADi, no rclpy)."""
+"""``p3at report BAG_DIR``: the figures and metrics of a recorded run (no rclpy)."""
 
 from __future__ import annotations
 

@@ -4,7 +4,8 @@ The pose one sample fixes by itself: the maximum-likelihood pose without a prior
 One sample fixes the pose when it holds the heading and a landmark, or two landmarks:
 theta = phi (or the rotation the landmarks' bearings imply), and per landmark ``l`` the
 position ``p = l - R [cos(phi + beta), sin(phi + beta)]``.  Those candidates are clustered
-(an outlier landmark is left out), then refined by Gauss-Newton on the measurement model (9)
+(an outlier landmark is left out; an outlier heading too, when the landmarks agree better
+without it), then refined by Gauss-Newton on the measurement model (9)
 itself: the maximum-likelihood pose of that sample alone, with covariance
 ``(H^T Q^-1 H)^-1`` -- the Cramer-Rao bound of the sensor noise, not the prior's.  A fix whose
 residual fails its chi-square gate is not self-consistent: its worst group is dropped and the
@@ -121,7 +122,30 @@ class PoseFixer:
         return full, heading, candidates
 
     def _cluster(self, values: np.ndarray, mask: np.ndarray) -> np.ndarray | None:
-        """Return the mask of the heading and the largest group of agreeing landmarks."""
+        """
+        Return the mask of the largest self-consistent set: the heading and agreeing landmarks.
+
+        The candidates are placed with the measured heading, and again with the heading the
+        landmarks' bearings imply: an outlier heading misplaces every candidate, so that with
+        it only one landmark would agree -- and a heading with one landmark (three rows, no
+        redundancy) always passes the residual gate.  The set that keeps more measurement
+        groups wins; on a tie, the one with the heading.
+        """
+        best = self._agreeing(values, mask)
+        if mask[0] > 0 and self.model.orient is not None:
+            without = mask.copy()
+            without[0] = 0.0
+            other = self._agreeing(values, without)
+            if other is not None and (best is None or other[1] > best[1]):
+                best = other
+        if best is None:
+            return None
+        keep, _, self._guess = best
+        return keep
+
+    def _agreeing(self, values: np.ndarray, mask: np.ndarray
+                  ) -> tuple[np.ndarray, int, np.ndarray] | None:
+        """Return the mask of the largest group of agreeing landmarks, its group count, a guess."""
         found = self._candidates(values, mask)
         if found is None:
             return None
@@ -135,8 +159,10 @@ class PoseFixer:
         keep = mask.copy()
         for i in full[~best]:
             keep[1 + 2 * i:3 + 2 * i] = 0.0
-        self._guess = np.array([*candidates[best].mean(axis=0), heading])
-        return keep
+        if keep.sum() < NX:
+            return None
+        groups = int(keep[0] > 0) + int(best.sum())
+        return keep, groups, np.array([*candidates[best].mean(axis=0), heading])
 
     def _fit(self, values: np.ndarray, keep: np.ndarray) -> PoseFix | None:
         """Gauss-Newton on (9) from the guess: the maximum-likelihood pose and its bound."""

@@ -33,12 +33,13 @@ from typing import Any, Callable, Mapping, Sequence, TextIO
 
 from .metrics import (compute_metrics, DEFAULT_COLUMNS, markdown_table, Metrics, summarise,
                       Summary, World)
+from .run_log import SimResult
 from .scenarios import Scenario, SCENARIOS
 from ..app.params import default_params_file, node_specs
 from ..app.params_file import load_parameters
 from ..app.system import PLANT, system_nodes
 from ..config import ConfigError, from_values, param_specs, SharedConfig
-from ..loop.simulation import SimResult, Simulation
+from ..loop.simulation import Simulation
 from ..report.figures import comparison_figure, write_json, write_report
 
 __all__ = ['Case', 'PAPER_CASES', 'Scenario', 'SCENARIOS', 'node_values', 'system_builder',

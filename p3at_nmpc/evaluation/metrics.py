@@ -1,7 +1,7 @@
 """
 Tracking, localisation, clearance and timing figures of one closed-loop run, and over seeds.
 
-:func:`compute_metrics` reduces a :class:`~p3at_nmpc.loop.simulation.SimResult` (from the
+:func:`compute_metrics` reduces a :class:`~p3at_nmpc.evaluation.run_log.SimResult` (from the
 in-process simulation or rebuilt from a bag) to a :class:`Metrics` record; :func:`summarise`
 gives the mean and a 95 % confidence interval (t distribution) of each figure over seeds;
 :func:`markdown_table` renders either.  The definitions follow the paper's evaluation and
@@ -37,9 +37,9 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from scipy import stats
 
+from .run_log import SimResult
 from .timing import timing_stats
 from ..config import SharedConfig
-from ..loop.simulation import SimResult
 from ..obstacles import clearance, Obstacle, obstacles_from_config
 
 __all__ = ['World', 'Metrics', 'Summary', 'compute_metrics', 'path_distance', 'summarise',

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..config import SharedConfig
 from ..evaluation.metrics import ALL_COLUMNS, compute_metrics, markdown_table, Metrics, World
-from ..loop.simulation import SimResult
+from ..evaluation.run_log import SimResult
 
 __all__ = ['plot_trajectory', 'trajectory_figure', 'controls_figure', 'localisation_figure',
            'compute_time_figure', 'comparison_figure', 'write_report', 'write_json', 'FIGURES']

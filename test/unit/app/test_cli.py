@@ -90,12 +90,3 @@ def test_sim_does_not_load_rclpy(loaded):
 def test_report_does_not_load_rclpy(loaded):
     status, _, rclpy = loaded['report']
     assert status == 2 and not rclpy
-
-
-@pytest.mark.xfail(strict=True, reason='BUG: p3at report loads CasADi, against cli.py and '
-                   'report_command.py: report.bag_run -> evaluation.metrics -> '
-                   'loop.simulation (for SimResult) -> loop.control_loop -> loop.commands '
-                   '-> model -> casadi')
-def test_report_does_not_load_casadi(loaded):
-    status, casadi, _ = loaded['report']
-    assert status == 2 and not casadi

@@ -52,27 +52,21 @@ def test_a_later_file_wins_and_its_wildcards_still_lose_to_its_own_section(tmp_p
                                                               'dt': 0.5}
 
 
-#: rcl's wildcards (ROS 2 parameter files): ``*`` matches exactly one name token, ``**`` zero
-#: or more; these answers are rclpy's own, checked against its parser here.
-_ONE_TOKEN = pytest.mark.xfail(strict=True, reason="BUG: params_file matches '*' across '/' "
-                               '(fnmatch), so /*/q and /a/* also apply to /a/b/q; rcl does not')
-
-
+# rcl's wildcards (ROS 2 parameter files): ``*`` matches exactly one name token, ``**`` zero
+# or more; these answers are rclpy's own, checked against its parser here.
 @pytest.mark.parametrize('pattern, namespace, applies', [
     ('/**', '/', True),
     ('/**', '/a/b', True),
     ('/**/q', '/a/b', True),
     ('/*/q', '/a', True),
-    pytest.param('/*/q', '/a/b', False, marks=_ONE_TOKEN),
-    pytest.param('/a/*', '/a/b', False, marks=_ONE_TOKEN),
+    ('/*/q', '/a/b', False),
+    ('/a/*', '/a/b', False),
     ('/a/*', '/a', True),
     ('/a/q', '/a', True),
     ('/a/q', '/b', False),
     ('a/q', '/a', True),
     ('q', '/', True),
-    pytest.param('q', '/a', False, marks=pytest.mark.xfail(
-        strict=True, reason='BUG: params_file applies a bare node-name section in every '
-        'namespace; rcl reads it as /q (the root namespace only)')),
+    ('q', '/a', False),
     ('/**/other', '/', False),
     ('/a/**', '/a/b', True),
     ('/a/**', '/a', True),

@@ -14,7 +14,6 @@ from p3at_nmpc.estimation.consistency import (Consistency, ConsistencyConfig, Lo
                                               LOCKOUT_SAMPLES)
 from p3at_nmpc.estimation.models import UNICYCLE
 from p3at_nmpc.model import landmark_measurement_np
-import pytest
 
 SHARED = SharedConfig()
 LANDMARKS = np.column_stack([SHARED.landmarks_x, SHARED.landmarks_y])
@@ -158,9 +157,6 @@ def test_localised_means_tested_by_a_fix_or_nothing_to_fix_with():
     assert not with_landmarks.localised
 
 
-@pytest.mark.xfail(strict=True, reason='BUG: an outlier heading (0.5 rad) with four good '
-                   'landmarks re-initialises the estimate 1.85 m / 0.5 rad off: the fix of '
-                   'that sample is wrong (see test_pose_fix); Ekf and Mhe both publish it')
 def test_an_outlier_heading_beside_good_landmarks_is_cut_not_believed():
     rule, stats = _rule(), EstimatorStats()
     rule.checked = True

@@ -89,10 +89,6 @@ def test_an_outlier_landmark_is_left_out():
     np.testing.assert_allclose(fix.x, TRUTH, atol=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason='BUG: an outlier heading misplaces the candidate of every '
-                   'landmark, the candidates disagree, clustering keeps one landmark, '
-                   'and heading + one landmark (3 rows, no redundancy) pass the residual gate: '
-                   'the fix is the wrong heading and a position metres off, with mm sigmas')
 def test_an_outlier_heading_is_left_out_when_the_landmarks_fix_the_pose():
     values = _exact()
     values[0] += 0.5  # 500 sigma
