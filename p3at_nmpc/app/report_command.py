@@ -7,7 +7,9 @@ import json
 from pathlib import Path
 import sys
 
+from .output import output_dir
 from ..bag.reader import BagReadError
+from ..config import ConfigError
 from ..report import report_bag
 
 __all__ = ['add_arguments', 'run']
@@ -24,8 +26,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Rebuild the run, write its report into ``--out`` and print its metrics."""
     try:
-        values = report_bag(args.bag, args.out, args.namespace, args.title)
-    except BagReadError as err:
+        values = report_bag(args.bag, output_dir(args.out), args.namespace, args.title)
+    except (BagReadError, ConfigError) as err:
         print(f'error: {err}', file=sys.stderr)
         return 2
     print(f'p3at report: {args.bag}, figures and metrics in {args.out}')

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 import sys
 
+from .output import output_dir
 from .params import add_system_arguments, default_params_file
 from .system import node_values, simulation
 from ..config import ConfigError
@@ -29,13 +30,14 @@ def run(args: argparse.Namespace) -> int:
         values = node_values([args.params or default_params_file()], args.estimator,
                              args.controller, overrides)
         sim = simulation(args.estimator, args.controller, values, args.duration)
+        out = output_dir(args.out)
     except ConfigError as err:
         print(f'error: {err}', file=sys.stderr)
         return 2
     result = sim.run()
     from ..report.figures import write_report  # matplotlib only when needed
     title = f'{args.estimator.upper()}-{args.controller.upper()} (in-process)'
-    metrics = write_report(result, args.out, title, sim.shared)
+    metrics = write_report(result, out, title, sim.shared)
     print(f'p3at sim: {title}, {args.duration:g} s, figures and metrics in {args.out}')
     for key, value in metrics.items():
         print(f'    {key:26s} {format_value(key, value)}')

@@ -35,6 +35,7 @@ from .metrics import (compute_metrics, DEFAULT_COLUMNS, markdown_table, Metrics,
                       Summary, World)
 from .run_log import SimResult
 from .scenarios import Scenario, SCENARIOS
+from ..app.output import output_dir
 from ..app.params import default_params_file, node_specs
 from ..app.params_file import load_parameters
 from ..app.system import PLANT, system_nodes
@@ -276,13 +277,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the four cases, print the table and write the figures and files into ``--out``."""
     try:
+        out = output_dir(args.out)
         comparison = run_comparison(
             args.scenario, args.seeds, paths=[args.params] if args.params else None,
             duration=args.duration, first_seed=args.first_seed, workers=args.workers)
     except ConfigError as err:
         print(f'error: {err}', file=sys.stderr)
         return 2
-    write_comparison(comparison, args.out)
+    write_comparison(comparison, out)
     print(comparison.markdown())
     print(f'\np3at compare: compare.json, compare.md and figures in {args.out}')
     return 0

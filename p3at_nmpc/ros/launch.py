@@ -36,6 +36,7 @@ import yaml
 
 from ..app import roster
 from ..app.launcher import Interrupted, NodeGroup, NodeSpec, ros_environment, StopSignals
+from ..app.output import output_dir
 from ..app.params import add_system_arguments, default_params_file, node_specs, route_overrides
 from ..app.params_file import load_parameters
 from ..config import ConfigError, validate_value
@@ -140,16 +141,11 @@ def _prepare(args: argparse.Namespace) -> tuple[Path, Path, dict[str, dict[str, 
     overrides = route_overrides(args.overrides,
                                 ['p3at_recorder', 'p3at_plant', estimator, controller])
     _check_parameters(params, overrides, args.namespace)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / 'launch.yaml').write_text(yaml.safe_dump({
-            'estimator': args.estimator, 'controller': args.controller, 'params': str(params),
-            'overrides': {n: {k: list(v) if isinstance(v, tuple) else v for k, v in o.items()}
-                          for n, o in overrides.items()},
-            'duration': args.duration, 'namespace': args.namespace}))
-    except OSError as err:
-        raise ConfigError(f'cannot write the output directory {out}: '
-                          f'{err.strerror or err}') from None
+    (output_dir(out) / 'launch.yaml').write_text(yaml.safe_dump({
+        'estimator': args.estimator, 'controller': args.controller, 'params': str(params),
+        'overrides': {n: {k: list(v) if isinstance(v, tuple) else v for k, v in o.items()}
+                      for n, o in overrides.items()},
+        'duration': args.duration, 'namespace': args.namespace}))
     return params, out, overrides
 
 
