@@ -4,18 +4,16 @@ A bag on a full disk, or at its size limit, is still a valid bag (issue 16, find
 Measured before: on a full disk the recorder exited 1 with a bare ``[Errno 28]`` and left no
 metadata.yaml, and ``p3at bag-repair`` failed in place with the same bare line.  The disk here
 is real: a tmpfs of a few hundred kilobytes mounted by the test (we run as root), so ENOSPC
-comes from the kernel.  :func:`small_disk` is shared with ``test_hostile_recorder.py``.
+comes from the kernel.  :func:`support.disk.small_disk` mounts it.
 """
 
 from __future__ import annotations
 
-import contextlib
 import errno
 import os
 from pathlib import Path
 import subprocess
 import tempfile
-from typing import Iterator
 
 from p3at_nmpc.bag.metadata import METADATA_FILE, TopicInfo
 from p3at_nmpc.bag.msgdefs import message_definition
@@ -25,24 +23,9 @@ from p3at_nmpc.bag.writer import BagWriter
 import pytest
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import PointCloud2
+from support.disk import small_disk
 from support.processes import run_module
 import yaml
-
-
-@contextlib.contextmanager
-def small_disk(path: Path, size: int) -> Iterator[Path]:
-    """Mount a tmpfs of ``size`` bytes at ``path`` for the block (skip if one cannot)."""
-    path.mkdir(parents=True, exist_ok=True)
-    mounted = subprocess.run(['mount', '-t', 'tmpfs', '-o', f'size={size}', 'tmpfs',
-                              str(path)], capture_output=True, text=True)
-    if mounted.returncode != 0:
-        pytest.skip(f'cannot mount a small tmpfs here (needs root and mount(2)): '
-                    f'{mounted.stderr.strip()}')
-    try:
-        yield path
-    finally:
-        if subprocess.run(['umount', str(path)]).returncode != 0:
-            subprocess.run(['umount', '-l', str(path)])
 
 
 def _cloud(size: int, i: int) -> bytes:

@@ -6,7 +6,7 @@ of 277 clouds of 1e6 points while reporting OK; its RSS grew from 79 to 689 MB a
 a full disk it exited 1 with a bare ``[Errno 28]``, no metadata.yaml, and ``p3at launch`` then
 stopped the whole mission.  The recorder runs here as a real process over real DDS; the test
 process floods it, watches its ``/diagnostics`` and its memory (``/proc``), and reads the
-bag with the independent reader.  The disk is a real tmpfs (:func:`small_disk`).
+bag with the independent reader.  The disk is a real tmpfs (:func:`support.disk.small_disk`).
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import PointCloud2, PointField
+from support.disk import small_disk
 from support.processes import module_env
-from test_hostile_disk import small_disk
 import yaml
 
 pytestmark = pytest.mark.ros
