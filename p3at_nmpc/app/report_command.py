@@ -7,7 +7,6 @@ import json
 from pathlib import Path
 import sys
 
-from .output import output_dir
 from ..bag.reader import BagReadError
 from ..config import ConfigError
 from ..report import report_bag
@@ -26,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Rebuild the run, write its report into ``--out`` and print its metrics."""
     try:
-        values = report_bag(args.bag, output_dir(args.out), args.namespace, args.title)
+        values = report_bag(args.bag, args.out, args.namespace, args.title)
     except (BagReadError, ConfigError) as err:
         print(f'error: {err}', file=sys.stderr)
         return 2

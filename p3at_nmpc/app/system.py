@@ -24,7 +24,7 @@ from ..loop.simulation import Simulation
 from ..loop.transport import TransportConfig
 from ..plant import PlantConfig
 
-__all__ = ['system_nodes', 'node_values', 'simulation']
+__all__ = ['system_nodes', 'node_values', 'check_values', 'simulation']
 
 PLANT = roster.entry('plant_node').node
 
@@ -45,6 +45,13 @@ def node_values(paths: Sequence[str | os.PathLike[str]], estimator: str, control
     nodes = system_nodes(estimator, controller)
     routed = route_overrides(overrides, nodes)
     return {n: load_parameters(paths, n, overrides=routed[n]) for n in nodes}
+
+
+def check_values(values: Mapping[str, Mapping[str, Any]]) -> None:
+    """Validate each node's values against every section it declares (ConfigError): no build."""
+    for node, node_values_ in values.items():
+        for cls in roster.sections(node):
+            from_values(cls, node_values_)
 
 
 def simulation(estimator: str, controller: str, values: Mapping[str, Mapping[str, Any]],

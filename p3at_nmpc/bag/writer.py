@@ -66,6 +66,25 @@ class _Tally:
         self.file.flush()
 
 
+def _metadata_bound(file_name: str, topic: TopicInfo | None) -> int:
+    """
+    Return a bound on what ``topic`` adds to the metadata text (None: the text without topics).
+
+    Each topic is dumped alone, once, with counts and times of the most digits they can
+    have, its lines indented deeper, as in ``metadata.yaml``: dumping the whole metadata at
+    every new topic cost O(topics) each (seconds, with 90 topics on a busy machine, while
+    the recorder's executor waited).
+    """
+    big = 10 ** 19
+    if topic is None:
+        text = dump_metadata(bag_metadata(file_name, [], {}, big, 2 * big,
+                                          {'messages_missed': str(big)}))
+        return len(text) + 4 * text.count('\n') + 1024  # room for more custom data
+    entry = bag_metadata(file_name, [topic], {topic.name: big}, 0, 0)
+    text = dump_metadata({'topics': entry['topics_with_message_count']})
+    return len(text) + 4 * text.count('\n') + 64
+
+
 class BagWriter:
     """
     Write one rosbag2 MCAP bag; create it on construction, complete it with :meth:`close`.
@@ -100,7 +119,7 @@ class BagWriter:
         self._mcap.start(profile=PROFILE, library=LIBRARY)
         self._file.flush()
         self._definition_bytes = 0   # schemas and channels, repeated in the summary
-        self._metadata_bytes = 0     # the metadata text, written twice at close
+        self._metadata_bytes = _metadata_bound(self.file_name, None)  # written twice at close
         #: Written into ``custom_data`` of the metadata at close (string to string).
         self.custom_data: dict[str, str] = {}
         self._topics: dict[str, TopicInfo] = {}
@@ -166,7 +185,7 @@ class BagWriter:
         self._topics[topic.name] = topic
         self.counts[topic.name] = 0
         self._definition_bytes += size
-        self._metadata_bytes = len(dump_metadata(self.metadata())) + 64 * len(self._topics)
+        self._metadata_bytes += _metadata_bound(self.file_name, topic)
 
     def write(self, topic: str, log_time_ns: int, data: bytes,
               publish_time_ns: int | None = None, sequence: int = 0) -> None:

@@ -38,7 +38,7 @@ from .scenarios import Scenario, SCENARIOS
 from ..app.output import output_dir
 from ..app.params import default_params_file, node_specs
 from ..app.params_file import load_parameters
-from ..app.system import PLANT, system_nodes
+from ..app.system import check_values, PLANT, system_nodes
 from ..config import ConfigError, from_values, param_specs, SharedConfig
 from ..loop.simulation import Simulation
 from ..report.figures import comparison_figure, write_json, write_report
@@ -188,6 +188,24 @@ class Comparison:
                       for c in self.cases]}
 
 
+def checked(scenario: str | Scenario, paths: Sequence[str | os.PathLike[str]],
+            cases: Sequence[Case] = PAPER_CASES) -> Scenario:
+    """
+    Return the scenario, once every case's parameters are valid (ConfigError: one line).
+
+    So that a bad file or value is refused before the first of many runs starts.
+    """
+    if isinstance(scenario, str):
+        if scenario not in SCENARIOS:
+            raise ConfigError(f"unknown scenario '{scenario}': allowed "
+                              f'{", ".join(SCENARIOS)}')
+        scenario = SCENARIOS[scenario]
+    for case in cases:
+        check_values(node_values(scenario, paths,
+                                 system_nodes(case.estimator, case.controller), 1))
+    return scenario
+
+
 def run_comparison(scenario: str | Scenario = 'paper', seeds: int = 20, *,
                    cases: Sequence[Case] = PAPER_CASES, builder: Builder = system_builder,
                    paths: Sequence[str | os.PathLike[str]] | None = None,
@@ -202,12 +220,8 @@ def run_comparison(scenario: str | Scenario = 'paper', seeds: int = 20, *,
     ``workers`` processes run in parallel (1: in this process).  ``builder`` must be picklable
     (a module-level function) when ``workers`` > 1.
     """
-    if isinstance(scenario, str):
-        if scenario not in SCENARIOS:
-            raise ConfigError(f"unknown scenario '{scenario}': allowed "
-                              f'{", ".join(SCENARIOS)}')
-        scenario = SCENARIOS[scenario]
     files = tuple(os.fspath(p) for p in (paths or (default_params_file(),)))
+    scenario = checked(scenario, files, cases)
     duration = scenario.duration if duration is None else duration
     seed_list = tuple(range(first_seed, first_seed + seeds))
     tasks = [_Task(i, case, seed, scenario, files, duration, transient, builder,
@@ -276,11 +290,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the four cases, print the table and write the figures and files into ``--out``."""
+    paths = [args.params] if args.params else [default_params_file()]
     try:
+        checked(args.scenario, paths)
         out = output_dir(args.out)
-        comparison = run_comparison(
-            args.scenario, args.seeds, paths=[args.params] if args.params else None,
-            duration=args.duration, first_seed=args.first_seed, workers=args.workers)
+        comparison = run_comparison(args.scenario, args.seeds, paths=paths,
+                                    duration=args.duration, first_seed=args.first_seed,
+                                    workers=args.workers)
     except ConfigError as err:
         print(f'error: {err}', file=sys.stderr)
         return 2

@@ -13,6 +13,7 @@ from typing import Any
 
 from .bag_run import read_run
 from .figures import write_report
+from ..app.output import output_dir
 
 __all__ = ['read_run', 'write_report', 'report_bag']
 
@@ -22,4 +23,5 @@ def report_bag(bag_dir: str | os.PathLike[str], out_dir: str | os.PathLike[str],
     """Write the report of the run recorded in ``bag_dir``; return its metrics dict."""
     recorded = read_run(bag_dir, namespace)
     name = title or os.path.basename(os.path.normpath(bag_dir))
-    return write_report(recorded.run, out_dir, name, recorded.world, reported=recorded.reported)
+    return write_report(recorded.run, output_dir(out_dir), name, recorded.world,
+                        reported=recorded.reported)

@@ -26,6 +26,7 @@ from p3at_nmpc.estimation.mhe import ACTUATOR_FAULT, Mhe
 from p3at_nmpc.interfaces import Measurement
 from p3at_nmpc.loop.control_loop import ControlLoopConfig
 from p3at_nmpc.loop.simulation import Feedforward, SimResult, Simulation
+from p3at_nmpc.loop.transport import TransportConfig
 from p3at_nmpc.model import wrap_angle
 from p3at_nmpc.plant import Plant, PlantConfig
 from p3at_nmpc.trajectory import make_trajectory
@@ -41,6 +42,11 @@ PLANT = PlantConfig(rate=10.0)
 ESTIMATORS = {'ekf': Ekf, 'mhe': Mhe}
 #: The loop round the feed-forward: no tracking stop (a fault must not stop the wheels).
 OPEN_LOOP = ControlLoopConfig(tracking_error_stop=0.0)
+#: The estimators' statistics, not the transport's: commands reach the plant and the estimator
+#: at the same instant (with the plant integrating at 10 Hz, a command delayed by the
+#: modelled transport waits for the plant's next step, 0.1 s, and the estimator, which takes
+#: it from its arrival, is centimetres off at the start of the run).
+IDEAL = TransportConfig(enabled=False)
 
 
 def _run(name: str, seed: int, duration: float = DURATION, on_step=None,
@@ -48,7 +54,7 @@ def _run(name: str, seed: int, duration: float = DURATION, on_step=None,
     shared = SharedConfig(seed=seed)
     sim = Simulation(shared, Feedforward(make_trajectory(shared)),
                      wrap(ESTIMATORS[name](shared)), duration=duration, plant_config=PLANT,
-                     loop_config=OPEN_LOOP)
+                     loop_config=OPEN_LOOP, transport=IDEAL)
     result = sim.run(on_step)
     stats = getattr(sim.estimator, 'stats', None)  # a proxy has none
     result.reinitialisations = stats.reinitialisations if stats else 0
@@ -78,7 +84,9 @@ def _rms(results: list[SimResult]) -> tuple[float, float]:
 def test_the_ekf_nees_lies_in_the_95_percent_chi_square_band(runs):
     results = runs['ekf']
     m = len(results)
-    nees = np.array([_nees(r)[r.after(SETTLED)] for r in results]).mean(axis=0)
+    each = [_nees(r)[r.after(SETTLED)] for r in results]
+    # (a run's samples span its references: the controller's phase makes some one sample shorter)
+    nees = np.array([e[:min(map(len, each))] for e in each]).mean(axis=0)
     lo, hi = chi2.ppf(0.025, 3 * m) / m, chi2.ppf(0.975, 3 * m) / m
     inside = np.mean((nees > lo) & (nees < hi))
     print(f'\nEKF NEES over {m} runs: mean {nees.mean():.3f}, band [{lo:.3f}, {hi:.3f}], '

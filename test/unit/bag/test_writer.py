@@ -9,6 +9,7 @@ needs, and a flush must put every message so far into the file.
 
 import io
 import os
+import time
 
 from geometry_msgs.msg import Twist
 from mcap.exceptions import EndOfFile
@@ -238,3 +239,25 @@ def test_a_type_is_stored_once_however_many_topics_carry_it(tmp_path):
         summary = make_reader(f).get_summary()
     assert len(summary.schemas) == 1 and len(summary.channels) == 3
     assert [t.name for t in writer.topics] == ['/a', '/b', '/c']
+
+
+def test_many_topics_are_added_in_linear_time_and_the_room_to_close_still_suffices(tmp_path):
+    """90 topics with their QoS (a fleet): adding one costs the same at the last as the first."""
+    writer = BagWriter(tmp_path / 'bag')
+    twist = message_definition('geometry_msgs/msg/Twist')
+    offers = QOS['/ground_truth/odom'] * 3
+    costs = []
+    for i in range(90):
+        start = time.perf_counter()
+        writer.add_topic(TopicInfo(name=f'/robot{i}/cmd_vel', definition=twist,
+                                   offered_qos=offers))
+        costs.append(time.perf_counter() - start)
+        writer.write(f'/robot{i}/cmd_vel', T0 + i, serialize_message(Twist()), T0 + i, i)
+    writer.custom_data['messages_missed'] = str(10 ** 12)
+    closing = writer._closing_size()
+    before = writer.bytes_written
+    writer.close()
+    metadata = (tmp_path / 'bag' / 'metadata.yaml').read_bytes()
+    written = writer.bytes_written - before + len(metadata)
+    assert written <= closing, (written, closing)
+    assert sum(costs[-10:]) < 3 * sum(costs[:10]) + 0.01, costs
