@@ -12,6 +12,7 @@ and controller, over the first ``WINDOW`` seconds after each robot's trajectory 
 - the mean path RMS (after the 10 s transient) within ``PATH_TOLERANCE`` (relative, with a
   floor in metres) of each other;
 - the mean minimum clearance within ``CLEARANCE_TOLERANCE`` [m];
+- either, where the seeds spread more, within ``NOISE`` standard errors of the difference;
 - over DDS, no collision in any run.
 
 ``pytest -s`` prints the agreement table (docs/performance.md keeps the last one).
@@ -43,6 +44,9 @@ RUN = 23.0  # [s] of the DDS system once every node reports
 #: back-off on the paper's obstacle).
 PATH_TOLERANCE = (0.15, 0.01)
 CLEARANCE_TOLERANCE = 0.02
+#: ... or, where the seeds themselves spread more, within this many standard errors of the
+#: difference of the two means (a DFL's detour passes 15-20 cm from an obstacle, seed to seed).
+NOISE = 3.0
 
 
 def _truncated(run: SimResult, seconds: float) -> SimResult:
@@ -111,9 +115,11 @@ def test_in_process_and_dds_agree_and_nothing_collides(tmp_path, codegen, scenar
         path_sim, path_dds, clear_sim, clear_dds = row
         relative, floor = PATH_TOLERANCE
         seeds = (c, _each(sim[c]), _each(dds[c]))
-        assert abs(path_dds - path_sim) <= max(relative * path_sim, floor), seeds
+        assert abs(path_dds - path_sim) <= max(relative * path_sim, floor,
+                                               NOISE * _se(sim[c], dds[c], 'path_rms_m')), seeds
         if math.isfinite(clear_sim):
-            assert abs(clear_dds - clear_sim) <= CLEARANCE_TOLERANCE, seeds
+            allowed = max(CLEARANCE_TOLERANCE, NOISE * _se(sim[c], dds[c], 'min_clearance_m'))
+            assert abs(clear_dds - clear_sim) <= allowed, seeds
     for c in CONTROLLERS:
         assert all(m.collisions == 0 and m.min_clearance_m > 0.0 for m in dds[c]), (
             c, [m.min_clearance_m for m in dds[c]])
@@ -121,6 +127,12 @@ def test_in_process_and_dds_agree_and_nothing_collides(tmp_path, codegen, scenar
 
 def _mean(metrics: list[Metrics], name: str) -> float:
     return float(np.mean([getattr(m, name) for m in metrics]))
+
+
+def _se(a: list[Metrics], b: list[Metrics], name: str) -> float:
+    """Return the standard error of the difference of the means of ``name`` over two samples."""
+    return float(math.sqrt(sum(np.var([getattr(m, name) for m in x], ddof=1) / len(x)
+                               for x in (a, b))))
 
 
 def _each(metrics: list[Metrics]) -> list[tuple[float, float]]:

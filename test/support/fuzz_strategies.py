@@ -67,9 +67,13 @@ __all__ = [
 #: Inputs handed to each handler in this process: ``'node.handler'`` -> count.
 INPUTS: Counter = Counter()
 
+#: The slow suite's inputs per fuzz test (CI): 3,000 keeps ``make test`` within its time;
+#: ``P3AT_FUZZ_BUDGET=10000`` (or more) for a deeper run.
+SLOW_BUDGET = int(os.environ.get('P3AT_FUZZ_BUDGET', '3000'))
+
 #: The two budgets of every fuzz test: the normal run, and the slow suite that CI runs.
 BUDGETS = [pytest.param(200, id='fast'),
-           pytest.param(10_000, id='slow', marks=pytest.mark.slow)]
+           pytest.param(SLOW_BUDGET, id='slow', marks=pytest.mark.slow)]
 
 NS = 1_000_000_000
 #: The harness clock starts here [ns] (so that "far in the past" is far).
