@@ -8,14 +8,14 @@ test-side node receives: ``ground_truth/odom``, ``odometry/filtered``, ``cmd_vel
 and the one-commander tests run on it (the ``loop`` fixture starts one and stops it after).
 
 Times are wall-clock seconds: in real-time mode the nodes' ROS time is the system time, so
-message stamps compare with ``time.time()`` taken here, and arrival times are converted to it.
+message stamps compare with ``time.time()`` taken here and with the arrival times (the
+middleware's reception stamps).
 """
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
-import time
 from typing import Any, Callable
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -76,7 +76,6 @@ class Loop:
                       'controller': NodeSpec(controller, [CONFIG], AWAY)}
         self.nodes: dict[str, NodeProcess] = {}
         self.probe = Probe('fault_probe')
-        self.clock_offset = time.time() - time.monotonic()
         for topic, kind in self.TOPICS:
             self.probe.subscribe(topic, kind)
         for role, spec in self.specs.items():
@@ -103,7 +102,7 @@ class Loop:
 
     def arrivals(self, topic: str) -> np.ndarray:
         """Return the wall-clock arrival times of ``topic``'s messages."""
-        return np.array(self.probe.times[topic]) + self.clock_offset
+        return np.array(self.probe.times[topic])
 
     def poses(self, topic: str, start: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return stamps, pose rows [x, y, theta] and (3, 3) covariances of an Odometry topic."""

@@ -28,11 +28,18 @@ class Probe:
         self.times: dict[str, list[float]] = defaultdict(list)
         self._publishers: dict[str, Any] = {}
 
-    def subscribe(self, topic: str, msg_type: type, qos: QoSProfile | int = 10) -> None:
-        """Record every message on ``topic`` with its arrival time (monotonic seconds)."""
-        def record(msg: Any) -> None:
+    def subscribe(self, topic: str, msg_type: type, qos: QoSProfile | int = 100) -> None:
+        """
+        Record every message on ``topic`` with its arrival time (wall-clock seconds).
+
+        The arrival time is the middleware's reception stamp, not the time this process got
+        round to the callback, so that a probe lagging behind on a loaded machine still dates
+        each message right; the queue is deep for the same reason.
+        """
+        def record(msg: Any, info: Mapping[str, int]) -> None:
             self.messages[topic].append(msg)
-            self.times[topic].append(time.monotonic())
+            received = info.get('received_timestamp') or 0
+            self.times[topic].append(received * 1e-9 if received > 0 else time.time())
         self.node.create_subscription(msg_type, topic, record, qos)
 
     def unsubscribe(self, topic: str) -> None:
@@ -55,6 +62,15 @@ class Probe:
             if every is not None:
                 every()
             rclpy.spin_once(self.node, timeout_sec=period)
+        self.drain()
+
+    def drain(self, limit: int = 10_000) -> None:
+        """Take what has already arrived (a probe behind a busy machine catches up here)."""
+        for _ in range(limit):
+            before = sum(map(len, self.messages.values()))
+            rclpy.spin_once(self.node, timeout_sec=0.0)
+            if sum(map(len, self.messages.values())) == before:
+                return
 
     def spin_until(self, predicate: Callable[[], bool], timeout: float,
                    every: Callable[[], None] | None = None, period: float = 0.02) -> bool:
