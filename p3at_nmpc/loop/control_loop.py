@@ -68,7 +68,7 @@ from typing import Any
 import numpy as np
 
 from .commands import CommandHistory
-from .status import Log, Status, worst
+from .status import Log, NullLog, Status, worst
 from .supervision import TrackingMonitor, TrajectoryClock
 from ..config import ConfigError, param
 from ..control.avoidance import SLACK_TOLERANCE
@@ -137,14 +137,6 @@ class Tick:
         return self.info.predicted
 
 
-class _NullLog:
-    def info(self, text: str) -> None:
-        pass
-
-    def warning(self, text: str, every: float = 0.0) -> None:
-        pass
-
-
 class ControlLoop:
     """A controller behind the loop of the module text; times are seconds on one clock."""
 
@@ -154,7 +146,7 @@ class ControlLoop:
         self.controller = controller
         self.config = config
         self.dt = float(dt)
-        self.log = log or _NullLog()
+        self.log = log or NullLog()
         self.clock = TrajectoryClock()
         self.tracking = TrackingMonitor(config)
         self.safety = SafetyCheck(config.safety_lookahead, controller.obstacles)

@@ -53,7 +53,7 @@ import numpy as np
 
 from .command_mux import CommandConfig, CommandMux
 from .commands import CommandHistory
-from .status import Log, OK, Status, WARN
+from .status import Log, NullLog, OK, Status, WARN
 from ..config import param, SharedConfig
 from ..interfaces import Measurement
 
@@ -110,14 +110,6 @@ class _Sample:
                                             len(self.landmarks[0]) > 0)
 
 
-class _NullLog:
-    def info(self, text: str) -> None:
-        pass
-
-    def warning(self, text: str, every: float = 0.0) -> None:
-        pass
-
-
 class EstimatorLoop:
     """An estimator behind the loop of the module text."""
 
@@ -127,7 +119,7 @@ class EstimatorLoop:
         self.estimator = estimator
         self.shared = shared
         self.config = config
-        self.log = log or _NullLog()
+        self.log = log or NullLog()
         self._samples: dict[int, _Sample] = {}
         self.mux = CommandMux(commands, config.cmd_vel_timeout, self.log)
         self.commands = CommandHistory(timeout=config.cmd_vel_timeout)

@@ -31,7 +31,7 @@ import math
 import numpy as np
 
 from .command_mux import CommandConfig, CommandMux
-from .status import Log, Status, worst
+from .status import Log, NullLog, Status, worst
 from ..interfaces import Measurement
 from ..obstacles import clearance
 from ..plant import Plant
@@ -55,14 +55,6 @@ class Sample:
     clearance: float  # least obstacle clearance since the previous sample, this one's too [m]
 
 
-class _NullLog:
-    def info(self, text: str) -> None:
-        pass
-
-    def warning(self, text: str, every: float = 0.0) -> None:
-        pass
-
-
 class PlantLoop:
     """The plant behind the loop of the module text; times are seconds on one clock."""
 
@@ -70,7 +62,7 @@ class PlantLoop:
                  commands: CommandConfig = CommandConfig()) -> None:
         """Integrate ``plant`` from time ``start`` [s]; the first sample is due at once."""
         self.plant = plant
-        self.log = log or _NullLog()
+        self.log = log or NullLog()
         self.mux = CommandMux(commands, plant.config.cmd_vel_timeout, self.log)
         self.start = float(start)
         self._last_tick = float(start)

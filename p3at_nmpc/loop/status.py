@@ -45,6 +45,16 @@ class Log(Protocol):
         """Log a warning, at most once per ``every`` seconds for the same call site."""
 
 
+class NullLog:
+    """A :class:`Log` that drops every line (a loop run without a node)."""
+
+    def info(self, text: str) -> None:
+        """Drop an informational line."""
+
+    def warning(self, text: str, every: float = 0.0) -> None:
+        """Drop a warning."""
+
+
 class MemoryLog:
     """A :class:`Log` that keeps every line (unthrottled) as ``(level, text)``."""
 
