@@ -31,7 +31,8 @@
     obstacles.epsilon: []
     obstacles.default_epsilon: 0.1
 
-    # Reference trajectory (17): circle | figure_eight | waypoints. The circle starts at
+    # Reference trajectory (17): circle | figure_eight | waypoints | path (follow the routes
+    # received on 'plan', see the controllers' goal and path parameters). The circle starts at
     # (cx + R, cy) heading +pi/2 and runs counter-clockwise; the figure-eight crosses its
     # centre at t = 0 heading +pi/4. t counts from the controller's first valid odometry.
     trajectory.kind: circle
@@ -57,6 +58,9 @@
     limits.v_min: 0.0
     limits.v_max: 2.0
     limits.w_max: 2.0
+    # Paths only: the timed route accelerates and brakes within this [m/s^2] (the P3-AT's
+    # TransAccel of 300 mm/s^2).
+    limits.a_max: 0.3
     # cmd_vel type: false = geometry_msgs/Twist, true = TwistStamped (frame base_link).
     cmd_vel_stamped: false
 
@@ -160,6 +164,17 @@
     # Safety check of every command: one whose arc would take the robot into an inflated
     # obstacle r_o (1 + eps) within this time is slowed, its turn kept [s]; 0: off.
     safety.lookahead: 0.3
+    # trajectory.kind path: the goal is reached within goal_tolerance of the last pose [m]
+    # (and goal_yaw_tolerance of its heading [rad], 0: any heading); a route turns at most
+    # path.w_fraction of limits.w_max; longer paths are refused; pose stamps are ignored
+    # unless path.use_stamps; path.file gives a first route (YAML or CSV) instead of waiting.
+    goal_tolerance: 0.1
+    goal_yaw_tolerance: 0.0
+    path.w_fraction: 0.8
+    path.max_poses: 10000
+    path.max_length: 1000.0
+    path.use_stamps: false
+    path.file: ''
     # Prediction horizon T_H = horizon_steps * horizon_dt: the paper's real robot used
     # N = 20 intervals of 0.25 s (5 s). The shooting grid is independent of the control
     # period dt; the warm start is shifted by interpolation.
@@ -206,6 +221,13 @@
     # As for the NMPC.
     latency_compensation: true
     safety.lookahead: 0.3
+    goal_tolerance: 0.1
+    goal_yaw_tolerance: 0.0
+    path.w_fraction: 0.8
+    path.max_poses: 10000
+    path.max_length: 1000.0
+    path.use_stamps: false
+    path.file: ''
     # Proportional and derivative gains of (24) (paper: 1.5 and 0.7).
     kp: 1.5
     kd: 0.7

@@ -302,7 +302,7 @@ class SharedConfig:
     obstacle_epsilon: float = param(0.1, 'default relative back-off eps of (19)',
                                     name='obstacles.default_epsilon', lo=0.0, hi=10.0)
     trajectory_kind: str = param('circle', 'reference trajectory (17)', name='trajectory.kind',
-                                 choices=('circle', 'figure_eight', 'waypoints'),
+                                 choices=('circle', 'figure_eight', 'waypoints', 'path'),
                                  runtime=False)
     trajectory_center: tuple[float, ...] = param(
         (0.0, 0.0), 'circle / figure-eight centre [m]', name='trajectory.center', length=2,
@@ -338,6 +338,10 @@ class SharedConfig:
     cmd_vel_stamped: bool = param(False, 'cmd_vel carries geometry_msgs/TwistStamped instead '
                                   'of Twist (Nav2: enable_stamped_cmd_vel)', runtime=False)
     w_max: float = param(2.0, 'bound on |angular velocity| [rad/s] (15)', name='limits.w_max',
+                         lo=0.0, lo_open=True, hi=10.0, runtime=False)
+    a_max: float = param(0.3, "bound on the reference's acceleration and braking when timing "
+                         "a path [m/s^2] (the P3-AT's TransAccel, 300 mm/s^2)",
+                         name='limits.a_max',
                          lo=0.0, lo_open=True, hi=10.0, runtime=False)
 
     def __post_init__(self) -> None:

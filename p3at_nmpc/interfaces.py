@@ -110,3 +110,6 @@ class Controller(Protocol):
 
     def set_obstacles(self, obstacles: Any) -> None:
         """Replace the obstacles (a runtime change)."""
+
+    def set_trajectory(self, trajectory: Any) -> None:
+        """Track a new reference from the next sample on (a new route), without a jump."""

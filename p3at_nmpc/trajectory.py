@@ -10,14 +10,16 @@ described by a kind and numbers (:class:`p3at_nmpc.config.SharedConfig`), never 
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
+from typing import Any
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
 from .config import SharedConfig
 
-__all__ = ['ReferencePoint', 'Trajectory', 'Circle', 'FigureEight', 'Waypoints',
-           'make_trajectory']
+__all__ = ['ReferencePoint', 'Trajectory', 'Circle', 'FigureEight', 'ArcSpline', 'OnSpline',
+           'Waypoints', 'Standstill', 'make_trajectory']
 
 
 @dataclass(frozen=True)
@@ -121,15 +123,99 @@ class FigureEight(_Periodic):
                 -r * om * om * s1, -2.0 * r * om * om * s2)
 
 
-class Waypoints(Trajectory):
+class ArcSpline:
     """
-    A C2 cubic spline through waypoints, re-parametrised by arc length at ``speed``.
+    A C2 cubic spline through points, parametrised by its arc length ``s`` [m].
+
+    With ``X(u)`` the spline in its chord parameter ``u``, the unit tangent is
+    ``X_s = X' / |X'|`` and ``X_ss = (X'' - (X'.X'') X' / |X'|^2) / |X'|^2``; a trajectory
+    that runs along it with ``s(t)`` has ``xr' = X_s s'`` and ``xr'' = X_ss s'^2 + X_s s''``
+    (17).  Periodic when ``closed``; otherwise natural at an end, or clamped to a heading
+    there (``start_heading``, ``end_heading`` [rad]).
+    """
+
+    def __init__(self, points: np.ndarray, closed: bool = False,
+                 start_heading: float | None = None, end_heading: float | None = None) -> None:
+        """Fit the spline through ``points`` (n, 2) [m]; ValueError if it cannot be."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        if len(pts) < 2 or (closed and len(pts) < 3):
+            raise ValueError(f'a spline needs at least {3 if closed else 2} points')
+        if closed and np.hypot(*(pts[0] - pts[-1])) > 1e-9:
+            pts = np.vstack([pts, pts[:1]])
+        chords = np.hypot(*np.diff(pts, axis=0).T)
+        if np.any(chords < 1e-9):
+            raise ValueError('consecutive points must differ')
+        u_knots = np.concatenate([[0.0], np.cumsum(chords)])
+        if closed:
+            bc: Any = 'periodic'
+        else:
+            bc = (_end_condition(start_heading), _end_condition(end_heading))
+        self._spline = CubicSpline(u_knots, pts, bc_type=bc)
+        self._d1 = self._spline.derivative(1)
+        self._d2 = self._spline.derivative(2)
+        u_fine = np.linspace(0.0, u_knots[-1], max(4096, 32 * len(u_knots)))
+        speed_u = np.hypot(*self._d1(u_fine).T)
+        if np.any(speed_u < 1e-6):
+            raise ValueError('the spline has a cusp; move the points apart')
+        s_fine = np.concatenate([[0.0], np.cumsum(
+            0.5 * (speed_u[1:] + speed_u[:-1]) * np.diff(u_fine))])
+        self._u_of_s = CubicSpline(s_fine, u_fine)
+        self.length = float(s_fine[-1])
+        self.closed = closed
+        self.knots = np.interp(u_knots, u_fine, s_fine)  # the points' arc lengths [m]
+
+    def at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return ``X, X_s, X_ss`` (each ``s.shape + (2,)``) at arc lengths ``s`` (clipped)."""
+        if self.closed:
+            s = np.mod(s, self.length)
+        u = self._u_of_s(np.clip(s, 0.0, self.length))
+        p, d1, d2 = self._spline(u), self._d1(u), self._d2(u)
+        norm2 = np.sum(d1 * d1, axis=-1)[..., None]
+        tangent = d1 / np.sqrt(norm2)
+        normal = (d2 - np.sum(d1 * d2, axis=-1)[..., None] * d1 / norm2) / norm2
+        return p, tangent, normal
+
+    def curvature(self, s: np.ndarray) -> np.ndarray:
+        """Return the signed curvature ``X_s x X_ss`` [1/m] at arc lengths ``s``."""
+        _, d1, d2 = self.at(s)
+        return d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
+
+
+def _end_condition(heading: float | None) -> tuple[int, tuple[float, float]]:
+    """Return a natural end condition (no heading), or one clamped to ``heading``."""
+    if heading is None:
+        return (2, (0.0, 0.0))
+    return (1, (math.cos(heading), math.sin(heading)))
+
+
+class OnSpline(Trajectory):
+    """A trajectory along an :class:`ArcSpline`; subclasses give ``s(t), s'(t), s''(t)``."""
+
+    spline: ArcSpline
+
+    def _arc(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return the arc length ``s`` and its derivatives ``s', s''`` at times ``t``."""
+        raise NotImplementedError
+
+    def _derivatives(self, t):
+        s, ds, dds = self._arc(t)
+        p, d1, d2 = self.spline.at(s)
+        vel = d1 * ds[..., None]
+        acc = d2 * (ds ** 2)[..., None] + d1 * dds[..., None]
+        return (p[..., 0], p[..., 1], vel[..., 0], vel[..., 1], acc[..., 0], acc[..., 1])
+
+    def _heading(self, t, dx, dy, moving):
+        """Return the spline's tangent direction (also where the reference stands still)."""
+        tangent = self.spline.at(self._arc(t)[0])[1]
+        return np.arctan2(tangent[..., 1], tangent[..., 0])
+
+
+class Waypoints(OnSpline):
+    """
+    An :class:`ArcSpline` through waypoints, run at a constant ``speed`` (``s = speed t``).
 
     The spline is periodic when ``closed`` (the trajectory then repeats); an open curve stops
-    at its last point (vr = 0 there, heading held).  With ``X(u)`` the spline in its chord
-    parameter ``u`` and ``s = speed * t`` the arc length, ``u'(t) = speed / |X'(u)|`` and
-    ``u''(t) = -speed^2 (X'.X'') / |X'|^4``, so ``xr' = X' u'`` and
-    ``xr'' = X'' u'^2 + X' u''``.
+    at its last point (vr = 0 there, heading held).
     """
 
     def __init__(self, xs, ys, speed: float, closed: bool = True) -> None:
@@ -137,51 +223,43 @@ class Waypoints(Trajectory):
         pts = np.column_stack([np.asarray(xs, dtype=float), np.asarray(ys, dtype=float)])
         if len(pts) < 3:
             raise ValueError('a waypoint trajectory needs at least 3 points')
-        if closed and np.hypot(*(pts[0] - pts[-1])) > 1e-9:
-            pts = np.vstack([pts, pts[:1]])
-        chords = np.hypot(*np.diff(pts, axis=0).T)
-        if np.any(chords < 1e-9):
-            raise ValueError('consecutive waypoints must differ')
-        u_knots = np.concatenate([[0.0], np.cumsum(chords)])
-        self._spline = CubicSpline(u_knots, pts, bc_type='periodic' if closed else 'natural')
-        self._d1 = self._spline.derivative(1)
-        self._d2 = self._spline.derivative(2)
-        u_fine = np.linspace(0.0, u_knots[-1], 64 * len(u_knots) * 16)
-        speed_u = np.hypot(*self._d1(u_fine).T)
-        if np.any(speed_u < 1e-6):
-            raise ValueError('the waypoint spline has a cusp; move the waypoints apart')
-        s_fine = np.concatenate([[0.0], np.cumsum(
-            0.5 * (speed_u[1:] + speed_u[:-1]) * np.diff(u_fine))])
-        self._u_of_s = CubicSpline(s_fine, u_fine)
-        self.length = float(s_fine[-1])
+        try:
+            self.spline = ArcSpline(pts, closed)
+        except ValueError as err:
+            raise ValueError(f'waypoints: {err}') from None
+        self.length = self.spline.length
         self.speed = float(speed)
         self.closed = closed
         self.duration = self.length / self.speed
         self.period = self.duration if closed else float('inf')
-        self._end_heading = float(np.arctan2(*self._d1(u_knots[-1])[::-1]))
 
-    def _derivatives(self, t):
+    def _arc(self, t):
         s = self.speed * t
-        if self.closed:
-            s = np.mod(s, self.length)
-        ended = s >= self.length
-        u = self._u_of_s(np.clip(s, 0.0, self.length))
-        p, d1, d2 = self._spline(u), self._d1(u), self._d2(u)
-        norm2 = np.sum(d1 * d1, axis=-1)
-        du = self.speed / np.sqrt(norm2)
-        ddu = -self.speed ** 2 * np.sum(d1 * d2, axis=-1) / norm2 ** 2
-        vel = d1 * du[..., None]
-        acc = d2 * (du ** 2)[..., None] + d1 * ddu[..., None]
-        vel = np.where(ended[..., None], 0.0, vel)
-        acc = np.where(ended[..., None], 0.0, acc)
-        return (p[..., 0], p[..., 1], vel[..., 0], vel[..., 1], acc[..., 0], acc[..., 1])
-
-    def _heading(self, t, dx, dy, moving):
-        return np.where(moving, np.arctan2(dy, dx), self._end_heading)
+        moving = np.ones_like(s) if self.closed else (s < self.length).astype(float)
+        return s, self.speed * moving, np.zeros_like(s)
 
     def path(self, samples: int = 200, duration: float | None = None) -> np.ndarray:
         """Return the reference poses over the whole curve (or ``duration``)."""
         return super().path(samples, duration if duration is not None else self.duration)
+
+
+class Standstill(Trajectory):
+    """A reference that stands at ``pose`` [x, y, theta] (a path-following loop's waiting)."""
+
+    def __init__(self, pose) -> None:
+        """Stand at ``pose``."""
+        self.pose = np.asarray(pose, dtype=float).reshape(3)
+
+    def _derivatives(self, t):
+        zero = np.zeros_like(t)
+        return (zero + self.pose[0], zero + self.pose[1], zero, zero, zero, zero)
+
+    def _heading(self, t, dx, dy, moving):
+        return np.zeros_like(t) + self.pose[2]
+
+    def path(self, samples: int = 200, duration: float | None = None) -> np.ndarray:
+        """Return the one pose (1, 3)."""
+        return self.pose[None, :].copy()
 
 
 def make_trajectory(config: SharedConfig) -> Trajectory:
@@ -192,5 +270,7 @@ def make_trajectory(config: SharedConfig) -> Trajectory:
     if config.trajectory_kind == 'figure_eight':
         return FigureEight(config.trajectory_center, config.trajectory_radius,
                            config.trajectory_speed)
+    if config.trajectory_kind == 'path':  # the route comes later, on ``plan``
+        return Standstill(config.initial_estimate)
     return Waypoints(config.trajectory_waypoints_x, config.trajectory_waypoints_y,
                      config.trajectory_speed, config.trajectory_closed)

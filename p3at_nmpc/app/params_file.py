@@ -39,6 +39,7 @@ import yaml
 from ..config import ConfigError
 
 __all__ = ['Limits', 'LIMITS', 'check_ros_arguments', 'check_yaml_text', 'load_parameters',
+           'load_yaml',
            'parse_assignment', 'rcl_scalar', 'read_parameter_file', 'RclDumper']
 
 _BASE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
@@ -269,7 +270,8 @@ def read_parameter_file(path: str | os.PathLike[str], limits: Limits = LIMITS) -
     return text
 
 
-def _load(text: str, source: str) -> Any:
+def load_yaml(text: str, source: str) -> Any:
+    """Return checked YAML text as rcl reads it (ConfigError with one line)."""
     try:
         return yaml.load(text, Loader=_RclLoader)
     except yaml.YAMLError as err:
@@ -336,7 +338,7 @@ def load_parameters(paths: Sequence[str | os.PathLike], node_name: str,
     fqn = '/' + '/'.join(p for p in (namespace.strip('/'), node_name) if p)
     values: dict[str, Any] = {}
     for path in paths:
-        document = _load(read_parameter_file(path), os.fspath(path)) or {}
+        document = load_yaml(read_parameter_file(path), os.fspath(path)) or {}
         if not isinstance(document, Mapping):
             raise ConfigError(f'{path}: a parameter file must be a mapping of node names')
         generic = [k for k in document if '*' in str(k)]
@@ -364,7 +366,7 @@ def parse_assignment(text: str) -> tuple[str, Any]:
     name = name.strip()
     try:
         check_yaml_text(value, '')
-        return name, _load(value, '')
+        return name, load_yaml(value, '')
     except ConfigError as err:
         reason = str(err)
     shown = repr(value[:40]) + ('...' if len(value) > 40 else '')

@@ -17,8 +17,9 @@ from typing import Any, Mapping, Sequence
 from . import roster
 from .params import route_overrides
 from .params_file import load_parameters
+from .path_file import offer_path_file
 from ..config import from_values, SharedConfig
-from ..loop.control_loop import ControlLoopConfig
+from ..loop.control_loop import ControlLoopConfig, path_follower
 from ..loop.estimator_loop import EstimatorLoopConfig
 from ..loop.simulation import Simulation
 from ..loop.transport import TransportConfig
@@ -66,13 +67,18 @@ def simulation(estimator: str, controller: str, values: Mapping[str, Mapping[str
     shared = from_values(SharedConfig, values[PLANT])
     estimator_shared = from_values(SharedConfig, values[est])
     controller_shared = from_values(SharedConfig, values[ctl])
-    return Simulation(
+    loop_config = from_values(ControlLoopConfig, values[ctl])
+    sim = Simulation(
         shared,
         roster.build('controller', controller, controller_shared, values[ctl]),
         roster.build('estimator', estimator, estimator_shared, values[est]),
         duration=duration,
         plant_config=from_values(PlantConfig, values[PLANT]),
-        loop_config=from_values(ControlLoopConfig, values[ctl]),
+        loop_config=loop_config,
         estimator_config=from_values(EstimatorLoopConfig, values[est]),
         transport=from_values(TransportConfig, values.get(roster.SIMULATION, {})),
-        estimator_shared=estimator_shared)
+        estimator_shared=estimator_shared,
+        follower=path_follower(loop_config, controller_shared))
+    if sim.loop.follower is not None and loop_config.path_file:
+        offer_path_file(sim.loop, loop_config.path_file)
+    return sim

@@ -108,6 +108,13 @@ class DflController:
         return (f'DFL kp = {c.kp:g}, kd = {c.kd:g}, detour d1 = {c.detour_d1:g} m, '
                 f'd2 = {c.detour_d2:g} m, {len(self.obstacles)} obstacles')
 
+    def set_trajectory(self, trajectory: Trajectory) -> None:
+        """Track ``trajectory`` from the next sample on: ``xi`` (the speed) is kept."""
+        self.trajectory = trajectory
+        self._t = None  # its time starts afresh
+        self.detour = None
+        self._detoured = None
+
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
         """Replace the obstacles; a detour in progress is dropped."""
         self.obstacles = tuple(obstacles)

@@ -189,6 +189,10 @@ class NmpcController:
         self._avoidance.set_obstacles(self.obstacles)
         self._last_block = None  # new obstacles: judge avoidance afresh
 
+    def set_trajectory(self, trajectory: Trajectory) -> None:
+        """Track ``trajectory`` from the next sample on; the plan stays the warm start."""
+        self.trajectory = trajectory
+
     def update_config(self, config: NmpcConfig) -> None:
         """
         Apply a runtime change (``max_fallback_steps``, ``commit_margin``, ...).

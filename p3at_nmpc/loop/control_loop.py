@@ -68,6 +68,7 @@ from typing import Any
 import numpy as np
 
 from .commands import CommandHistory
+from .path_follower import FOLLOWING, PathFollower, PathLimits
 from .status import Log, NullLog, Status, worst
 from .supervision import TrackingMonitor, TrajectoryClock
 from ..config import ConfigError, param
@@ -75,8 +76,10 @@ from ..control.avoidance import SLACK_TOLERANCE
 from ..control.safety import Intervention, SafetyCheck
 from ..interfaces import ControlInfo
 from ..obstacles import clearance, penetration
+from ..paths.timed_path import ProfileLimits
+from ..trajectory import Standstill
 
-__all__ = ['ControlLoopConfig', 'ControlLoop', 'Tick']
+__all__ = ['ControlLoopConfig', 'ControlLoop', 'Tick', 'path_follower']
 
 
 @dataclass(frozen=True)
@@ -103,6 +106,25 @@ class ControlLoopConfig:
         0.3, 'safety check of every command: one whose arc would take the robot into an '
         'inflated obstacle r_o (1 + eps), or deeper into one, within this time is slowed '
         '(angular rate kept) [s]; 0: off', name='safety.lookahead', lo=0.0, hi=10.0)
+    goal_tolerance: float = param(
+        0.1, 'trajectory.kind path: the goal is reached (stop, status goal_reached) within '
+        'this distance of the last pose [m]', lo=0.0, lo_open=True, hi=100.0)
+    goal_yaw_tolerance: float = param(
+        0.0, "path: also within this of the last pose's heading (the route then arrives "
+        'with it) [rad]; 0: the heading does not matter', lo=0.0, hi=math.pi)
+    path_use_stamps: bool = param(
+        False, "path: keep the schedule of the poses' stamps instead of timing the route",
+        name='path.use_stamps')
+    path_w_fraction: float = param(
+        0.8, "path: the route's speed makes its turn rate at most this fraction of "
+        'limits.w_max', name='path.w_fraction', lo=0.0, lo_open=True, hi=1.0)
+    path_max_poses: int = param(10_000, 'path: more poses than this are refused',
+                                name='path.max_poses', lo=2, hi=1_000_000)
+    path_max_length: float = param(1000.0, 'path: a longer route is refused [m]',
+                                   name='path.max_length', lo=0.0, lo_open=True, hi=1e5)
+    path_file: str = param(
+        '', 'path: a first route from this file (YAML or CSV, see p3at path send) instead '
+        'of waiting for plan; empty: wait', name='path.file', runtime=False)
 
     def __post_init__(self) -> None:
         """Check that the stop bound is not below the warning bound."""
@@ -114,6 +136,17 @@ class ControlLoopConfig:
                 'at least tracking_error_warn')
 
 
+def path_follower(config: ControlLoopConfig, shared: Any) -> PathFollower | None:
+    """Return the path follower of a ``trajectory.kind: path`` loop (None: another kind)."""
+    if shared.trajectory_kind != 'path':
+        return None
+    profile = ProfileLimits(min(shared.trajectory_speed, shared.v_max), shared.a_max,
+                            config.path_w_fraction * shared.w_max)
+    return PathFollower(PathLimits(profile, config.goal_tolerance, config.goal_yaw_tolerance,
+                                   config.path_use_stamps, config.path_max_poses,
+                                   config.path_max_length))
+
+
 @dataclass
 class Tick:
     """What one control step publishes."""
@@ -121,6 +154,7 @@ class Tick:
     u: np.ndarray  # the command [v, w] to send
     info: ControlInfo | None  # the controller's report; None: the loop held the robot
     alarm: bool = False  # the status rose to ERROR at this step: publish it now
+    route_changed: bool = False  # a new route started: publish the reference path again
 
     @property
     def reference(self) -> np.ndarray | None:
@@ -141,9 +175,15 @@ class ControlLoop:
     """A controller behind the loop of the module text; times are seconds on one clock."""
 
     def __init__(self, controller: Any, config: ControlLoopConfig, dt: float,
-                 log: Log | None = None) -> None:
-        """Run ``controller`` every ``dt`` [s] with the loop's ``config``."""
+                 log: Log | None = None, follower: PathFollower | None = None) -> None:
+        """
+        Run ``controller`` every ``dt`` [s] with the loop's ``config``.
+
+        With a ``follower`` (:func:`path_follower`) the loop tracks the routes it is given
+        (:meth:`on_path`), not the controller's own trajectory.
+        """
         self.controller = controller
+        self.follower = follower
         self.config = config
         self.dt = float(dt)
         self.log = log or NullLog()
@@ -178,6 +218,36 @@ class ControlLoop:
         """Give the controller and the safety check new obstacles."""
         self.controller.set_obstacles(obstacles)
         self.safety.set_obstacles(self.controller.obstacles)
+
+    def on_path(self, poses: np.ndarray, frame: str, stamps: np.ndarray | None = None,
+                stamp: float | None = None) -> str | None:
+        """
+        Take a planner's path (poses (n, 3) in ``frame``); return why it is refused.
+
+        It starts at the next tick (see :mod:`.path_follower`); a refused path is warned
+        about once and the running route stays.
+        """
+        if self.follower is None:
+            return self.refuse_path('trajectory.kind is not path')
+        refused = self.follower.refused
+        reason = self.follower.offer(poses, frame, stamps, stamp)
+        if reason is not None and self.follower.refused > refused:
+            self._warn_refused(reason)
+        return reason
+
+    def refuse_path(self, reason: str) -> str:
+        """Refuse a path that could not be read (counted and warned about like the others)."""
+        if self.follower is not None:
+            self.follower.received += 1
+            self.follower.refuse(reason)
+        self._warn_refused(reason)
+        return reason
+
+    def _warn_refused(self, reason: str) -> None:
+        refused = self.follower.refused if self.follower is not None else 0
+        self.log.warning(f'refused a path ({refused} so far): {reason}; the running route '
+                         'stays')
+        self._path_refusal = reason
 
     def configure(self, config: ControlLoopConfig) -> None:
         """Take a runtime change of the loop's parameters."""
@@ -245,6 +315,13 @@ class ControlLoop:
         if self.config.latency_compensation and self._stamp > 0.0:
             pose = self.history.predict(pose, self._stamp, now)
         self.at_tick = pose
+        route_changed = False
+        if self.follower is not None:
+            route_changed = self._start_path(pose, now)
+            if self.follower.state != FOLLOWING:
+                self.clock.hold(now)
+                self.history.record(now, np.zeros(2))
+                return Tick(np.zeros(2), None, route_changed=route_changed)
         t = self.clock.run(now)
         start = time.perf_counter()
         u, info = self.controller.compute(pose, t)
@@ -261,6 +338,10 @@ class ControlLoop:
                 self._resume(pose, now)
         if self.tracking.stopped or (info.status != 'ok' and not np.any(u)):
             self.clock.hold(now)
+        if self.follower is not None and self.follower.check_goal(pose, t):
+            u = np.zeros(2)
+            self.log.info(f'goal reached: {self.follower.distance_to_goal(pose):.3f} m from '
+                          'the last pose; holding until the next path')
         if not np.all(np.isfinite(u)):  # the controllers never return one; never pass it on
             u = np.zeros(2)
         u, intervention = self.safety.check(pose, u)
@@ -270,7 +351,36 @@ class ControlLoop:
         self._note(info)
         self.history.record(now, u)
         alarm = self._published_level != 2 and self._level() == 2
-        return Tick(u, info, alarm)
+        return Tick(u, info, alarm, route_changed)
+
+    def _start_path(self, pose: np.ndarray, now: float) -> bool:
+        """Start a pending path (module text of :mod:`.path_follower`); True: a new route."""
+        follower = self.follower
+        if not follower.pending:
+            return False
+        reference = None
+        if follower.state == FOLLOWING:
+            r = self.controller.trajectory(self.clock.time(now))
+            reference = np.array([r.x, r.y, r.theta, r.v], dtype=float)
+        last = self.history.at(now) if len(self.history) else np.zeros(2)
+        reason = follower.start(reference, pose, float(last[0]), self.obstacles)
+        if reason is not None:
+            self._warn_refused(reason)
+            return False
+        if follower.state != FOLLOWING:
+            self.controller.set_trajectory(Standstill(pose))
+            self.log.info('an empty path: route cancelled, commanding zero velocity')
+            return True
+        trajectory = follower.trajectory
+        self.controller.set_trajectory(trajectory)
+        self.clock.jump(now, 0.0)
+        self.log.info(f'following a new route: {trajectory.length:.2f} m in '
+                      f'{trajectory.duration:.1f} s to ({follower.route.goal[0]:.2f}, '
+                      f'{follower.route.goal[1]:.2f})')
+        if follower.crossed:
+            self.log.warning(f'the route runs through obstacle(s) {follower.crossed}: (19) '
+                             'keeps the robot out of them')
+        return True
 
     def _resume(self, pose: np.ndarray, now: float) -> None:
         """Resume after a tracking stop: from the reference point nearest the robot."""
@@ -335,11 +445,14 @@ class ControlLoop:
         self._least_clearance = math.inf
         self._blocked = ''
         self._intervention: Intervention | None = None
+        self._path_refusal = ''
 
     # --- what the node publishes besides the command ------------------------------------
 
     def reference_path(self, samples: int = 400) -> np.ndarray:
-        """Return the whole nominal reference (one period, or the open curve) (samples, 3)."""
+        """Return the whole nominal reference (one period, the open curve, the route)."""
+        if self.follower is not None and self.follower.trajectory is None:
+            return np.zeros((0, 3))
         return self.controller.trajectory.path(samples)
 
     def published(self, status: Status, periodic: bool = True) -> None:
@@ -375,6 +488,12 @@ class ControlLoop:
             warnings.append(self.tracking.describe())
         if self._intervention is not None:
             warnings.append(self._intervention.describe())
+        if self._path_refusal:
+            warnings.append(f'refused a path: {self._path_refusal}')
+        if self.follower is not None and self.follower.state == FOLLOWING and \
+                self.follower.crossed:
+            warnings.append(f'the route runs through obstacle(s) {self.follower.crossed}: '
+                            '(19) keeps the robot out')
         limit = getattr(getattr(self.controller, 'config', None), 'max_fallback_steps', None)
         if self._waiting:
             warnings.insert(0, f'{self._waiting}: commanding zero velocity')
@@ -415,5 +534,14 @@ class ControlLoop:
         }
         if math.isfinite(self._least_clearance):
             values['estimate_clearance_m'] = round(self._least_clearance, 4)
-        level, message = worst(*self._assess(), ok='tracking')
+        ok = 'tracking'
+        follower = self.follower
+        if follower is not None:
+            values['paths_received'] = follower.received
+            values['paths_refused'] = follower.refused
+            if self.at_tick is not None and follower.route is not None:
+                values['distance_to_goal_m'] = round(follower.distance_to_goal(self.at_tick), 4)
+            if follower.state != FOLLOWING:
+                values['status'] = ok = follower.state
+        level, message = worst(*self._assess(), ok=ok)
         return Status(level, message, values)

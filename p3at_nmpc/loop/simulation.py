@@ -36,6 +36,7 @@ import numpy as np
 
 from .control_loop import ControlLoop, ControlLoopConfig
 from .estimator_loop import Estimate, EstimatorLoop, EstimatorLoopConfig, NS
+from .path_follower import PathFollower
 from .plant_loop import PlantLoop, Sample
 from .transport import Link, TransportConfig
 from ..config import SharedConfig
@@ -68,6 +69,10 @@ class Feedforward:
         """Keep the obstacles (the loop's safety check avoids them; the command does not)."""
         self.obstacles = tuple(obstacles)
 
+    def set_trajectory(self, trajectory: Trajectory) -> None:
+        """Follow ``trajectory`` from now on."""
+        self.trajectory = trajectory
+
     def compute(self, x_hat: np.ndarray, t: float) -> tuple[np.ndarray, ControlInfo]:
         """Return the reference controls at ``t``."""
         ref = self.trajectory(t)
@@ -84,19 +89,21 @@ class Simulation:
                  loop_config: ControlLoopConfig = ControlLoopConfig(),
                  estimator_config: EstimatorLoopConfig = EstimatorLoopConfig(),
                  transport: TransportConfig = TransportConfig(),
-                 estimator_shared: SharedConfig | None = None) -> None:
+                 estimator_shared: SharedConfig | None = None,
+                 follower: PathFollower | None = None) -> None:
         """
         Set up the run; ``transport`` says how the nodes' messages travel.
 
         ``shared`` is the plant's world; the estimator's loop reads ``estimator_shared``
-        (default: the same), as each node reads its own parameters.
+        (default: the same), as each node reads its own parameters.  A ``follower`` makes
+        the controller's loop follow the paths given to ``self.loop.on_path``.
         """
         self.shared = shared
         self.duration = float(duration)
         self.plant = Plant(shared, plant_config)
         self.plant_loop = PlantLoop(self.plant, 0.0)
         self.controller = controller
-        self.loop = ControlLoop(controller, loop_config, shared.dt)
+        self.loop = ControlLoop(controller, loop_config, shared.dt, follower=follower)
         self.estimator = estimator
         self.estimator_loop = (EstimatorLoop(estimator, estimator_shared or shared,
                                              estimator_config)

@@ -29,6 +29,10 @@ reader has it.
 
 Obstacles and the trajectory come from the shared (``/**``) parameters; obstacles may change
 at run time (more than the NMPC's ``max_obstacles`` is refused), the trajectory may not.
+With ``trajectory.kind: path`` the controller follows the routes it receives on ``plan``
+(``nav_msgs/Path``, volatile and transient-local writers alike; see
+:mod:`p3at_nmpc.loop.path_follower`), or first the one of ``path.file``; ``reference/path``
+is published again with each new route (the timed reference, start to goal).
 """
 
 from __future__ import annotations
@@ -42,13 +46,14 @@ from rclpy.duration import Duration
 from std_msgs.msg import Bool
 
 from .conversions import (MessageError, odometry_msg, path_msg, pose_from_odometry,
-                          stamp_to_seconds, twist_msg)
+                          poses_from_path, stamp_to_seconds, twist_msg)
 from .graph import GRAPH_PERIOD, publishers
 from .node_base import ConfiguredNode, level_byte, RosLog
 from .qos import LATCHED, RELIABLE, subscribe_any_durability
 from ..app import roster
+from ..app.path_file import offer_path_file
 from ..config import ConfigError, SharedConfig
-from ..loop.control_loop import ControlLoop, ControlLoopConfig
+from ..loop.control_loop import ControlLoop, ControlLoopConfig, path_follower
 from ..loop.status import Status
 from ..obstacles import obstacles_from_config
 
@@ -77,7 +82,9 @@ class ControllerNode(ConfiguredNode):
             controller = roster.load(entry.core).from_shared(self.config('controller'), shared)
         except ValueError as err:
             raise ConfigError(str(err)) from None
-        self.loop = ControlLoop(controller, self.config('loop'), shared.dt, RosLog(self))
+        loop = self.config('loop')
+        self.loop = ControlLoop(controller, loop, shared.dt, RosLog(self),
+                                path_follower(loop, shared))
         self._stamped = shared.cmd_vel_stamped
         self.create_subscription(Odometry, 'odometry/filtered', self._on_odometry, RELIABLE)
         self._cmd_type = TwistStamped if self._stamped else Twist
@@ -89,11 +96,21 @@ class ControllerNode(ConfiguredNode):
         self._path_pub = self.create_publisher(Path, 'reference/path', LATCHED)
         self._predicted_pub = (self.create_publisher(Path, 'controller/predicted_path',
                                                      RELIABLE) if predicted_path else None)
+        self._publish_reference_path()
+        if self.loop.follower is not None:
+            self._max_poses = loop.path_max_poses
+            subscribe_any_durability(self, Path, 'plan', self._on_plan)
+            if loop.path_file:
+                offer_path_file(self.loop, loop.path_file)
+        self.timer = self.create_timer(shared.dt, self._on_timer)
+        waiting = ('plan' if self.loop.follower is not None and not loop.path_file
+                   else 'odometry/filtered')
+        self.get_logger().info(f'{controller.summary()}; control period {shared.dt:g} s; '
+                               f'waiting for {waiting}')
+
+    def _publish_reference_path(self) -> None:
         self._path_pub.publish(path_msg(self.get_clock().now().to_msg(),
                                         self.loop.reference_path()))
-        self.timer = self.create_timer(shared.dt, self._on_timer)
-        self.get_logger().info(f'{controller.summary()}; control period {shared.dt:g} s; '
-                               'waiting for odometry/filtered')
 
     @property
     def controller(self) -> Any:
@@ -110,6 +127,19 @@ class ControllerNode(ConfiguredNode):
             self.loop.reject_estimate(str(err))
             return
         self.loop.on_estimate(pose, stamp_to_seconds(msg.header.stamp), self._now())
+
+    def _on_plan(self, msg: Path) -> None:
+        """Offer a planner's path to the loop (refused at once when it is too long)."""
+        if len(msg.poses) > self._max_poses:
+            self.loop.refuse_path(f'{len(msg.poses)} poses exceed path.max_poses = '
+                                  f'{self._max_poses}')
+            return
+        try:
+            poses, stamps = poses_from_path(msg)
+        except MessageError as err:
+            self.loop.refuse_path(f'a pose cannot be read: {err}')
+            return
+        self.loop.on_path(poses, msg.header.frame_id, stamps, stamp_to_seconds(msg.header.stamp))
 
     def _on_e_stop(self, msg: Bool) -> None:
         self.loop.hold('e_stop', 'e_stop engaged' if msg.data else None)
@@ -140,6 +170,8 @@ class ControllerNode(ConfiguredNode):
             self._ref_pub.publish(odometry_msg(stamp, ref[:3], v=ref[3], w=ref[4]))
         if self._predicted_pub is not None and len(tick.predicted):
             self._predicted_pub.publish(path_msg(stamp, tick.predicted))
+        if tick.route_changed:
+            self._publish_reference_path()
 
     def check_config(self, key: str, config: Any) -> str | None:
         """Refuse more obstacles than the controller can take."""

@@ -19,7 +19,7 @@ from sensor_msgs.msg import Imu, PointCloud2, PointField
 from ..interfaces import Measurement
 
 __all__ = [
-    'MessageError', 'ODOM_FRAME', 'BASE_FRAME',
+    'MessageError', 'ODOM_FRAME', 'BASE_FRAME', 'poses_from_path',
     'seconds_to_stamp', 'stamp_to_seconds', 'yaw_to_quaternion', 'quaternion_to_yaw',
     'odometry_msg', 'pose_from_odometry', 'heading_msg', 'parse_heading',
     'LANDMARK_FIELDS', 'landmarks_msg', 'parse_landmarks', 'measurement_from_msgs',
@@ -268,3 +268,12 @@ def path_msg(stamp: Time, poses: np.ndarray, frame_id: str = ODOM_FRAME) -> Path
         ps.pose.orientation = yaw_to_quaternion(float(th))
         msg.poses.append(ps)
     return msg
+
+
+def poses_from_path(msg: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Return a ``nav_msgs/Path``'s planar poses (n, 3) and their stamps [s] (n,)."""
+    poses = np.array([[p.pose.position.x, p.pose.position.y,
+                       quaternion_to_yaw(p.pose.orientation)] for p in msg.poses],
+                     dtype=float).reshape(-1, 3)
+    stamps = np.array([stamp_to_seconds(p.header.stamp) for p in msg.poses], dtype=float)
+    return poses, stamps

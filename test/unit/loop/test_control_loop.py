@@ -6,7 +6,7 @@ import numpy as np
 from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.control.dfl import DflConfig, DflController
 from p3at_nmpc.control.nmpc import NmpcConfig, NmpcController
-from p3at_nmpc.loop.control_loop import ControlLoop, ControlLoopConfig
+from p3at_nmpc.loop.control_loop import ControlLoop, ControlLoopConfig, path_follower
 from p3at_nmpc.loop.simulation import Feedforward
 from p3at_nmpc.loop.status import ERROR, MemoryLog, OK, WARN
 from p3at_nmpc.obstacles import Obstacle
@@ -23,9 +23,11 @@ POSE = np.array(SHARED.initial_pose)
 class Driver:
     """Runs a loop as its node would: estimates in, a tick every dt."""
 
-    def __init__(self, controller, **config) -> None:
+    def __init__(self, controller, shared=SHARED, **config) -> None:
         self.log = MemoryLog()
-        self.loop = ControlLoop(controller, ControlLoopConfig(**config), DT, self.log)
+        loop_config = ControlLoopConfig(**config)
+        self.loop = ControlLoop(controller, loop_config, DT, self.log,
+                                path_follower(loop_config, shared))
         self.now = START
         self.pose = POSE.copy()
 
@@ -214,3 +216,97 @@ def test_a_hold_stops_the_robot_and_the_clock_until_it_is_lifted(nmpc):
     # The reference went on from where it was held: one or two periods, not 3 s, further.
     assert np.hypot(*(after[:2] - before[:2])) < 3 * 0.5 * DT
     assert nmpc.loop.status().level == OK
+
+
+# --- trajectory.kind: path ----------------------------------------------------------------
+
+PATH_SHARED = dataclasses.replace(SHARED, trajectory_kind='path', initial_pose=(0.0, 0.0, 0.0),
+                                  initial_estimate=(0.0, 0.0, 0.0))
+ROUTE = np.array([[0.0, 0.0, 0.0], [1.0, 0.5, 0.0], [2.0, 0.0, 0.0]])
+
+
+@pytest.fixture
+def on_path():
+    driver = Driver(Feedforward(make_trajectory(PATH_SHARED)), PATH_SHARED)
+    driver.pose = np.zeros(3)
+    return driver
+
+
+def drive(driver, steps):
+    """Step with the robot on its reference (a perfect tracker); return the ticks."""
+    ticks = []
+    for _ in range(steps):
+        tick = driver.step()
+        if tick.reference is not None:
+            driver.pose = tick.reference[:3].copy()
+        ticks.append(tick)
+    return ticks
+
+
+def test_a_path_loop_waits_for_a_path_commanding_zero(on_path):
+    assert path_follower(ControlLoopConfig(), SHARED) is None  # only for kind path
+    ticks = drive(on_path, 5)
+    assert all(np.all(t.u == 0.0) and t.reference is None for t in ticks)
+    status = on_path.loop.status()
+    assert status.level == OK and status.message == 'waiting_for_path'
+    assert status.values['status'] == 'waiting_for_path' and status.values['paths_received'] == 0
+    assert on_path.loop.reference_path().shape == (0, 3)
+
+
+def test_it_drives_a_path_to_its_goal_and_holds_there(on_path):
+    drive(on_path, 3)
+    assert on_path.loop.on_path(ROUTE, 'odom') is None
+    first = on_path.step()
+    assert first.route_changed and first.info is not None
+    assert len(on_path.loop.reference_path()) > 10
+    ticks = drive(on_path, 150)
+    status = on_path.loop.status()
+    assert status.level == OK and status.values['status'] == 'goal_reached'
+    assert status.values['distance_to_goal_m'] <= 0.1
+    assert np.all(ticks[-1].u == 0.0)
+    assert any(text.startswith('goal reached') for _, text in on_path.log.lines)
+    v = np.array([t.u[0] for t in ticks])
+    assert v.max() == pytest.approx(PATH_SHARED.trajectory_speed, abs=0.01)
+    assert np.abs(np.diff(v)).max() <= PATH_SHARED.a_max * DT * 1.01
+
+
+def test_a_bad_path_is_refused_once_and_the_route_stays(on_path):
+    on_path.loop.on_path(ROUTE, 'odom')
+    drive(on_path, 5)
+    route = on_path.loop.controller.trajectory
+    bad = ROUTE.copy()
+    bad[1, 1] = np.nan
+    assert 'not finite' in on_path.loop.on_path(bad, 'odom')
+    assert on_path.loop.refuse_path('a pose cannot be read') == 'a pose cannot be read'
+    drive(on_path, 2)
+    assert on_path.loop.controller.trajectory is route
+    status = on_path.loop.status()
+    assert status.level == WARN and 'refused a path: a pose cannot be read' in status.message
+    assert (status.values['paths_received'], status.values['paths_refused']) == (3, 2)
+    warnings = [text for level, text in on_path.log.lines if 'refused a path' in text]
+    assert len(warnings) == 2
+    on_path.loop.published(status)
+    assert on_path.loop.status().level == OK
+
+
+def test_an_empty_path_cancels_the_route(on_path):
+    on_path.loop.on_path(ROUTE, 'odom')
+    ticks = drive(on_path, 20)
+    assert ticks[-1].u[0] > 0.1
+    on_path.loop.on_path(np.zeros((0, 3)), 'odom')
+    tick = on_path.step()
+    assert np.all(tick.u == 0.0) and tick.route_changed
+    status = on_path.loop.status()
+    assert status.level == OK and status.values['status'] == 'cancelled'
+    assert 'distance_to_goal_m' not in status.values
+
+
+def test_a_route_through_a_known_obstacle_is_driven_with_a_warning():
+    shared = dataclasses.replace(PATH_SHARED, obstacles_x=(1.0,), obstacles_y=(0.5,),
+                                 obstacles_radius=(0.2,))
+    driver = Driver(NmpcController.from_shared(NmpcConfig(), shared), shared)
+    driver.pose = np.zeros(3)
+    driver.loop.on_path(ROUTE, 'odom')
+    driver.step()
+    status = driver.loop.status()
+    assert status.level == WARN and 'runs through obstacle(s) [0]' in status.message

@@ -174,6 +174,10 @@ class Constant:
         """Keep them (the loop's safety check reads them)."""
         self.obstacles = tuple(obstacles)
 
+    def set_trajectory(self, trajectory) -> None:
+        """Keep it (its reference is reported)."""
+        self.trajectory = trajectory
+
     def compute(self, x_hat: np.ndarray, t: float) -> tuple[np.ndarray, ControlInfo]:
         """Command 0.3 m/s straight ahead."""
         r = self.trajectory(t)

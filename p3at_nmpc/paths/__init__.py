@@ -1,0 +1,1 @@
+"""Following a planner's path: the route, its timing, path files."""
