@@ -1,8 +1,8 @@
 """
-The ``p3at`` command: launch, sim, compare, report, bench, bag-repair (docs/design.md, section 3).
+The ``p3at`` command: launch, sim, path, compare, report, bench, bag-repair.
 
-Each subcommand lives in its own module and is imported only when it runs, so that
-``p3at report`` and ``p3at sim`` do not load rclpy.
+Each subcommand (docs/design.md, section 3) lives in its own module and is imported only
+when it runs, so that ``p3at report`` and ``p3at sim`` do not load rclpy.
 """
 
 from __future__ import annotations
@@ -18,6 +18,8 @@ SUBCOMMANDS = {
     'launch': ('p3at_nmpc.ros.launch', 'run the system over real DDS: plant, estimator, '
                                        'controller and recorder as separate processes'),
     'sim': ('p3at_nmpc.app.sim_command', 'run one closed loop in-process (no ROS), seeded'),
+    'path': ('p3at_nmpc.ros.path_command', 'send a running controller a route (nav_msgs/Path '
+                                           'on its plan topic)'),
     'compare': ('p3at_nmpc.evaluation.compare', "the paper's four cases over N seeds, in-process"),
     'report': ('p3at_nmpc.app.report_command', 'figures and metrics of a recorded bag'),
     'bench': ('p3at_nmpc.app.bench_command', 'per-step solve times beside their baselines'),

@@ -10,15 +10,17 @@ are the roster's (:mod:`.roster`).
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 from . import roster
 from .params_file import parse_assignment
+from .path_file import read_path_file
 from ..config import ConfigError, param_specs, ParamSpec, validate_value
 
 __all__ = ['node_specs', 'route_overrides', 'default_params_file', 'parameter_tables',
-           'add_system_arguments']
+           'add_system_arguments', 'path_overrides', 'system_overrides']
 
 #: Parameters every rclpy node has.
 _COMMON = ('use_sim_time',)
@@ -66,6 +68,30 @@ def add_system_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--set', dest='overrides', action='append', default=[],
                         metavar='[NODE:]NAME=VALUE',
                         help='override a parameter in every node that has it, or in NODE only')
+    parser.add_argument('--path', type=Path, default=None, metavar='FILE',
+                        help='follow the route of a path file (YAML or CSV, see p3at path '
+                             'send): --set trajectory.kind=path --set path.file=FILE')
+
+
+def path_overrides(path: str | Path | None) -> list[str]:
+    """
+    Return the ``--set`` texts that ``--path FILE`` stands for ([] without it).
+
+    The file must be a path file with poses in it (:func:`.path_file.read_path_file`;
+    ConfigError with one line otherwise); ``path.file`` gets its absolute path, so that a
+    node started elsewhere finds it.
+    """
+    if path is None:
+        return []
+    poses, _ = read_path_file(path)
+    if not len(poses):
+        raise ConfigError(f'--path {path}: the file holds no poses')
+    return ['trajectory.kind=path', f'path.file={json.dumps(str(Path(path).resolve()))}']
+
+
+def system_overrides(args: argparse.Namespace) -> list[str]:
+    """Return the overrides that the system options give: ``--path``, then ``--set``."""
+    return path_overrides(args.path) + list(args.overrides)
 
 
 def config_file(name: str) -> Path:

@@ -39,7 +39,7 @@ import yaml
 from ..config import ConfigError
 
 __all__ = ['Limits', 'LIMITS', 'check_ros_arguments', 'check_yaml_text', 'load_parameters',
-           'load_yaml',
+           'load_yaml', 'read_text_file',
            'parse_assignment', 'rcl_scalar', 'read_parameter_file', 'RclDumper']
 
 _BASE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
@@ -237,13 +237,14 @@ def _yaml_error(err: yaml.YAMLError, source: str, limits: Limits = LIMITS) -> st
     return f'{source or "value"}: not YAML: {" ".join(str(err).split())}'
 
 
-def read_parameter_file(path: str | os.PathLike[str], limits: Limits = LIMITS) -> str:
+def read_text_file(path: str | os.PathLike[str], kind: str = 'parameter file',
+                   limits: Limits = LIMITS) -> str:
     """
-    Return the text of a parameter file once it passed :func:`check_yaml_text`.
+    Return the UTF-8 text of a ``kind`` of file (a byte order mark dropped).
 
     Raises :class:`ConfigError` with one line: the file cannot be read, is larger than
-    ``limits.max_bytes`` (known from its size, before reading it), is not UTF-8 (line,
-    column and byte offset of the first bad byte), or fails the check.
+    ``limits.max_bytes`` (known from its size, before reading it), or is not UTF-8 (line,
+    column and byte offset of the first bad byte).
     """
     source = os.fspath(path)
     try:
@@ -251,22 +252,25 @@ def read_parameter_file(path: str | os.PathLike[str], limits: Limits = LIMITS) -
             size = os.fstat(f.fileno()).st_size
             if size > limits.max_bytes:
                 raise ConfigError(f'{source}: {size} bytes is over the limit of '
-                                  f'{limits.max_bytes} bytes for a parameter file')
+                                  f'{limits.max_bytes} bytes for a {kind}')
             data = f.read(limits.max_bytes + 1)
     except OSError as err:
-        raise ConfigError(f'cannot read parameter file {source}: '
-                          f'{err.strerror or err}') from None
+        raise ConfigError(f'cannot read {kind} {source}: {err.strerror or err}') from None
     if len(data) > limits.max_bytes:  # a file that grew, or a pipe
-        raise ConfigError(f'{source}: over the limit of {limits.max_bytes} bytes for a '
-                          'parameter file')
+        raise ConfigError(f'{source}: over the limit of {limits.max_bytes} bytes for a {kind}')
     try:
-        text = data.decode('utf-8')
+        return data.decode('utf-8-sig')
     except UnicodeDecodeError as err:
         line = data.count(b'\n', 0, err.start) + 1
         column = err.start - (data.rfind(b'\n', 0, err.start) + 1) + 1
         raise ConfigError(f'{source}:{line}:{column}: not UTF-8: byte 0x{data[err.start]:02x} '
                           f'at offset {err.start}') from None
-    check_yaml_text(text, source, limits)
+
+
+def read_parameter_file(path: str | os.PathLike[str], limits: Limits = LIMITS) -> str:
+    """Return the text of a parameter file (:func:`read_text_file`) once it passed the check."""
+    text = read_text_file(path, 'parameter file', limits)
+    check_yaml_text(text, os.fspath(path), limits)
     return text
 
 

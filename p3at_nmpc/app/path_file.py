@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from .params_file import check_yaml_text, LIMITS, load_yaml
+from .params_file import check_yaml_text, LIMITS, load_yaml, read_text_file
 from ..config import ConfigError
 
 __all__ = ['read_path_file', 'offer_path_file', 'parse_points', 'with_headings']
@@ -124,7 +124,7 @@ def _csv_rows(text: str, source: str) -> list[list[float]]:
 def read_path_file(path: str | os.PathLike[str]) -> tuple[np.ndarray, str]:
     """Return the poses (n, 3) ``[x, y, yaw]`` and the frame of a path file (ConfigError)."""
     source = os.fspath(path)
-    text = _read_text(source)
+    text = read_text_file(source, 'path file')
     if source.lower().endswith('.csv'):
         return _from_csv(text, source), 'odom'
     check_yaml_text(text, source)
@@ -137,24 +137,3 @@ def offer_path_file(loop: Any, path: str) -> None:
     reason = loop.on_path(poses, frame)
     if reason is not None:
         raise ConfigError(f"parameter 'path.file' = {path!r}: {reason}")
-
-
-def _read_text(source: str) -> str:
-    """Return a text file's contents within the parameter files' size limit (ConfigError)."""
-    try:
-        with open(source, 'rb') as f:
-            size = os.fstat(f.fileno()).st_size
-            if size > LIMITS.max_bytes:
-                raise ConfigError(f'{source}: {size} bytes is over the limit of '
-                                  f'{LIMITS.max_bytes} bytes for a path file')
-            data = f.read(LIMITS.max_bytes + 1)
-    except OSError as err:
-        raise ConfigError(f'cannot read path file {source}: {err.strerror or err}') from None
-    if len(data) > LIMITS.max_bytes:  # a file that grew, or a device
-        raise ConfigError(f'{source}: over the limit of {LIMITS.max_bytes} bytes for a '
-                          'path file')
-    try:
-        return data.decode('utf-8-sig')  # a spreadsheet's byte order mark is no header
-    except UnicodeDecodeError as err:
-        raise ConfigError(f'{source}: not UTF-8: byte 0x{data[err.start]:02x} at offset '
-                          f'{err.start}') from None

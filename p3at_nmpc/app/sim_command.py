@@ -7,7 +7,7 @@ from pathlib import Path
 import sys
 
 from .output import output_dir
-from .params import add_system_arguments, default_params_file
+from .params import add_system_arguments, default_params_file, system_overrides
 from .system import node_values, simulation
 from ..config import ConfigError
 from ..evaluation.metrics import format_value
@@ -25,8 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run, then write the figures and metrics into ``--out``."""
-    overrides = list(args.overrides) + ([f'seed={args.seed}'] if args.seed is not None else [])
     try:
+        overrides = system_overrides(args) + (
+            [f'seed={args.seed}'] if args.seed is not None else [])
         values = node_values([args.params or default_params_file()], args.estimator,
                              args.controller, overrides)
         sim = simulation(args.estimator, args.controller, values, args.duration)

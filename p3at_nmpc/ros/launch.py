@@ -37,7 +37,8 @@ import yaml
 from ..app import roster
 from ..app.launcher import Interrupted, NodeGroup, NodeSpec, ros_environment, StopSignals
 from ..app.output import output_dir
-from ..app.params import add_system_arguments, default_params_file, node_specs, route_overrides
+from ..app.params import (add_system_arguments, default_params_file, node_specs,
+                          route_overrides, system_overrides)
 from ..app.params_file import load_parameters
 from ..config import ConfigError, validate_value
 
@@ -138,7 +139,7 @@ def _prepare(args: argparse.Namespace) -> tuple[Path, Path, dict[str, dict[str, 
                           '--out')
     estimator = roster.chosen('estimator', args.estimator).node
     controller = roster.chosen('controller', args.controller).node
-    overrides = route_overrides(args.overrides,
+    overrides = route_overrides(system_overrides(args),
                                 ['p3at_recorder', 'p3at_plant', estimator, controller])
     _check_parameters(params, overrides, args.namespace)
     (output_dir(out) / 'launch.yaml').write_text(yaml.safe_dump({

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 from pathlib import Path
@@ -84,4 +85,29 @@ def test_launch_refuses_a_bad_override_before_starting(tmp_path):
     result = _launch(tmp_path / 'bad', '--set', 'horizon_stepz=3')
     assert result.returncode == 2
     assert "'horizon_stepz'" in result.stderr
+    assert not (tmp_path / 'bad').exists()
+
+
+def test_launch_path_sets_the_kind_everywhere_and_the_file_in_the_controller(tmp_path):
+    from p3at_nmpc.ros import launch
+    route = tmp_path / 'route.csv'
+    route.write_text('0,0\n1,0\n1,1\n')
+    parser = argparse.ArgumentParser()
+    launch.add_arguments(parser)
+    args = parser.parse_args(['--controller', 'dfl', '--path', str(route),
+                              '--out', str(tmp_path / 'run')])
+    _, out, overrides = launch._prepare(args)  # what starts nothing: the checks, launch.yaml
+    assert overrides['dfl_controller']['path.file'] == str(route)
+    assert {n: o['trajectory.kind'] for n, o in overrides.items()} == dict.fromkeys(
+        ['p3at_recorder', 'p3at_plant', 'mhe_estimator', 'dfl_controller'], 'path')
+    assert sum('path.file' in o for o in overrides.values()) == 1
+    recorded = yaml.safe_load((out / 'launch.yaml').read_text())['overrides']
+    assert recorded['dfl_controller']['path.file'] == str(route)
+
+
+def test_launch_refuses_a_bad_path_file_before_starting(tmp_path):
+    result = _launch(tmp_path / 'bad', '--path', str(tmp_path / 'missing.yaml'))
+    assert result.returncode == 2 and result.stdout == ''
+    assert result.stderr == f'error: cannot read path file {tmp_path / "missing.yaml"}: No such ' \
+                            'file or directory\n'
     assert not (tmp_path / 'bad').exists()

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from p3at_nmpc.app import roster
-from p3at_nmpc.app.params import node_specs, parameter_tables, route_overrides
+from p3at_nmpc.app.params import node_specs, parameter_tables, path_overrides, route_overrides
 from p3at_nmpc.app.params_file import load_parameters
 from p3at_nmpc.config import ConfigError, validate_value
 import pytest
@@ -76,3 +78,28 @@ def test_overrides_go_only_to_nodes_that_declare_them():
 def test_bad_overrides_are_refused_before_anything_starts(text, words):
     with pytest.raises(ConfigError, match=words):
         route_overrides([text], ['p3at_plant'])
+
+
+def test_path_stands_for_the_kind_and_the_file_of_the_controllers(tmp_path, monkeypatch):
+    folder = tmp_path / 'a # b: c'  # a name YAML would misread unquoted
+    folder.mkdir()
+    (folder / 'route.yaml').write_text('- [0, 0]\n- [1, 0]\n')
+    monkeypatch.chdir(folder)
+    overrides = path_overrides(Path('route.yaml'))
+    assert path_overrides(None) == []
+    nodes = ['p3at_plant', 'ekf_estimator', 'nmpc_controller', 'dfl_controller']
+    routed = route_overrides(overrides, nodes)
+    for node in nodes:
+        assert routed[node]['trajectory.kind'] == 'path', node
+    assert routed['nmpc_controller']['path.file'] == str(folder / 'route.yaml')
+    assert routed['dfl_controller']['path.file'] == str(folder / 'route.yaml')
+    assert 'path.file' not in routed['p3at_plant'] and 'path.file' not in routed['ekf_estimator']
+
+
+def test_path_must_be_a_path_file_with_poses(tmp_path):
+    (tmp_path / 'empty.yaml').write_text('poses: []\n')
+    (tmp_path / 'bad.csv').write_text('0,0\n1,x\n')
+    for name, words in (('missing.yaml', 'cannot read path file'),
+                        ('empty.yaml', 'holds no poses'), ('bad.csv', 'is not x,y')):
+        with pytest.raises(ConfigError, match=words):
+            path_overrides(tmp_path / name)

@@ -4,8 +4,10 @@ import argparse
 import json
 from pathlib import Path
 
+import numpy as np
 from p3at_nmpc.app import sim_command
 from p3at_nmpc.report.figures import FIGURES
+import pytest
 
 
 def _parse(argv):
@@ -18,7 +20,8 @@ def test_options_and_their_defaults():
     args = _parse([])
     assert (args.estimator, args.controller, args.params, args.overrides) == (
         'mhe', 'nmpc', None, [])
-    assert (args.seed, args.duration, args.out) == (None, 60.0, Path('out/sim'))
+    assert (args.seed, args.duration, args.out, args.path) == (
+        None, 60.0, Path('out/sim'), None)
     args = _parse(['--estimator', 'ekf', '--controller', 'dfl', '--set', 'a=1', '--set',
                    'b=2', '--seed', '4'])
     assert (args.estimator, args.controller, args.overrides, args.seed) == (
@@ -46,6 +49,49 @@ def test_a_bad_value_is_one_error_line_and_status_2(tmp_path, capsys):
         args = _parse(argv + ['--estimator', 'ekf', '--controller', 'dfl', '--out',
                               str(tmp_path / 'never')])
         assert sim_command.run(args) == 2, argv
+        captured = capsys.readouterr()
+        assert captured.out == '' and captured.err.count('\n') == 1
+        assert captured.err.startswith('error: ') and words in captured.err, captured.err
+    assert not (tmp_path / 'never').exists()
+
+
+def _s_route(path):
+    """Write an S-shaped route of 5.9 m (a lane change of 2 m) from the origin, heading +x."""
+    x = np.linspace(0.0, 5.5, 23)
+    y = 1.0 - np.cos(np.pi * x / 5.5)
+    path.write_text('x, y\n' + ''.join(f'{a:.4f}, {b:.4f}\n' for a, b in zip(x, y)))
+    return path
+
+
+_AT_THE_ROUTE = ['--set', 'initial_pose=[0, 0, 0]', '--set', 'initial_estimate=[0, 0, 0]',
+                 '--set', 'obstacles.x=[]', '--set', 'obstacles.y=[]',
+                 '--set', 'obstacles.radius=[]']
+
+
+@pytest.mark.parametrize('controller', ['dfl', 'nmpc'])
+def test_a_path_file_is_followed_to_its_end(tmp_path, capsys, controller):
+    route = _s_route(tmp_path / 'route.csv')
+    out = tmp_path / 'sim'
+    args = _parse(['--estimator', 'ekf', '--controller', controller, '--duration', '20',
+                   '--path', str(route), '--out', str(out), *_AT_THE_ROUTE])
+    assert args.path == route
+    assert sim_command.run(args) == 0
+    printed = dict(line.split() for line in capsys.readouterr().out.splitlines()[1:])
+    assert printed['collisions'] == '0' and printed['stalled'] == 'no'
+    metrics = json.loads((out / 'metrics.json').read_text())
+    # The route (5.9 m at 0.5 m/s, slower in its turns) ends well before the 20 s: the
+    # controller stops at the goal; the circle of config/p3at.yaml would run all 20 s.
+    assert 11.0 < metrics['duration_s'] < 17.0, metrics
+    assert metrics['path_rms_m'] < 0.05 and metrics['tracking_max_m'] < 0.1, metrics
+
+
+def test_a_bad_path_file_is_one_error_line_and_status_2(tmp_path, capsys):
+    (tmp_path / 'words.yaml').write_text('- [0, zero]\n- [1, 1]\n')
+    (tmp_path / 'none.csv').write_text('x,y\n')
+    for name, words in (('missing.yaml', 'cannot read path file'),
+                        ('words.yaml', 'not a number'), ('none.csv', 'holds no poses')):
+        args = _parse(['--path', str(tmp_path / name), '--out', str(tmp_path / 'never')])
+        assert sim_command.run(args) == 2, name
         captured = capsys.readouterr()
         assert captured.out == '' and captured.err.count('\n') == 1
         assert captured.err.startswith('error: ') and words in captured.err, captured.err
