@@ -301,6 +301,17 @@ class SharedConfig:
         name='obstacles.epsilon', kind='floats', lo=0.0, hi=10.0)
     obstacle_epsilon: float = param(0.1, 'default relative back-off eps of (19)',
                                     name='obstacles.default_epsilon', lo=0.0, hi=10.0)
+    obstacles_velocity_x: tuple[float, ...] = param(
+        (), 'obstacle velocities, x, one per obstacle (constant) [m/s]; empty: all stand',
+        name='obstacles.velocity.x', kind='floats', lo=-10.0, hi=10.0)
+    obstacles_velocity_y: tuple[float, ...] = param(
+        (), 'obstacle velocities, y [m/s]; empty: all stand', name='obstacles.velocity.y',
+        kind='floats', lo=-10.0, hi=10.0)
+    laser_mount: tuple[float, ...] = param(
+        (0.16, 0.0, 0.0), "the laser's pose on the robot (frame laser in base_link) [x m, y m, "
+        'yaw rad]: the plant casts its rays from there, the controllers place what the scan '
+        'sees from there', name='sensors.scan.mount', length=3, lo=-10.0, hi=10.0,
+        runtime=False)
     trajectory_kind: str = param('circle', 'reference trajectory (17)', name='trajectory.kind',
                                  choices=('circle', 'figure_eight', 'waypoints', 'path'),
                                  runtime=False)
@@ -350,10 +361,12 @@ class SharedConfig:
                                self.landmarks_y)
         _require_equal_lengths(('obstacles.x', 'obstacles.y', 'obstacles.radius'),
                                self.obstacles_x, self.obstacles_y, self.obstacles_radius)
-        if self.obstacles_epsilon and len(self.obstacles_epsilon) != len(self.obstacles_x):
-            raise ConfigError(
-                f"parameter 'obstacles.epsilon' has {len(self.obstacles_epsilon)} elements: "
-                f'allowed empty or one per obstacle ({len(self.obstacles_x)})')
+        for name, values in (('obstacles.epsilon', self.obstacles_epsilon),
+                             ('obstacles.velocity.x', self.obstacles_velocity_x),
+                             ('obstacles.velocity.y', self.obstacles_velocity_y)):
+            if values and len(values) != len(self.obstacles_x):
+                raise ConfigError(f"parameter '{name}' has {len(values)} elements: allowed "
+                                  f'empty or one per obstacle ({len(self.obstacles_x)})')
         _require_equal_lengths(('trajectory.waypoints.x', 'trajectory.waypoints.y'),
                                self.trajectory_waypoints_x, self.trajectory_waypoints_y)
         if self.trajectory_kind == 'waypoints' and len(self.trajectory_waypoints_x) < 3:

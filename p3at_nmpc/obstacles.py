@@ -16,7 +16,7 @@ the diagnostics -- goes through it:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
 import numpy as np
@@ -28,12 +28,19 @@ __all__ = ['Obstacle', 'obstacles_from_config', 'constraint_19', 'penetration', 
 
 @dataclass(frozen=True)
 class Obstacle:
-    """A circular obstacle: centre ``(x, y)`` [m], radius [m], relative back-off ``epsilon``."""
+    """
+    A circular obstacle: centre ``(x, y)`` [m], radius [m], relative back-off ``epsilon``.
+
+    It moves at the constant velocity ``(vx, vy)`` [m/s] (zero: it stands);
+    :meth:`moved` is where it is ``dt`` seconds on.
+    """
 
     x: float
     y: float
     radius: float
     epsilon: float = 0.1
+    vx: float = 0.0
+    vy: float = 0.0
 
     def __post_init__(self) -> None:
         """Refuse a non-finite centre or a non-positive radius."""
@@ -43,6 +50,19 @@ class Obstacle:
             raise ValueError(f'obstacle radius must be positive, got {self.radius}')
         if not (np.isfinite(self.epsilon) and self.epsilon >= 0.0):
             raise ValueError(f'obstacle back-off must be >= 0, got {self.epsilon}')
+        if not (np.isfinite(self.vx) and np.isfinite(self.vy)):
+            raise ValueError(f'obstacle velocity must be finite, got ({self.vx}, {self.vy})')
+
+    @property
+    def moving(self) -> bool:
+        """Whether the obstacle moves."""
+        return self.vx != 0.0 or self.vy != 0.0
+
+    def moved(self, dt: float) -> 'Obstacle':
+        """Return the obstacle ``dt`` seconds on (itself if it stands)."""
+        if not self.moving:
+            return self
+        return replace(self, x=self.x + self.vx * dt, y=self.y + self.vy * dt)
 
     @property
     def center(self) -> np.ndarray:
@@ -62,9 +82,13 @@ class Obstacle:
 
 def obstacles_from_config(config: SharedConfig) -> tuple[Obstacle, ...]:
     """Return the obstacles listed in the shared configuration (empty lists: none)."""
-    eps = config.obstacles_epsilon or (config.obstacle_epsilon,) * len(config.obstacles_x)
-    return tuple(Obstacle(x, y, r, e) for x, y, r, e in
-                 zip(config.obstacles_x, config.obstacles_y, config.obstacles_radius, eps))
+    n = len(config.obstacles_x)
+    eps = config.obstacles_epsilon or (config.obstacle_epsilon,) * n
+    vx = config.obstacles_velocity_x or (0.0,) * n
+    vy = config.obstacles_velocity_y or (0.0,) * n
+    return tuple(Obstacle(*values) for values in
+                 zip(config.obstacles_x, config.obstacles_y, config.obstacles_radius, eps, vx,
+                     vy))
 
 
 def constraint_19(dx: Any, dy: Any, radius: Any) -> Any:
