@@ -101,24 +101,29 @@ def constraint_19(dx: Any, dy: Any, radius: Any) -> Any:
     return (dx * dx + dy * dy) / (radius * radius) - 1.0
 
 
-def _geometry(obstacles: Sequence[Obstacle], inflated: bool) -> tuple[np.ndarray, np.ndarray]:
+def _geometry(obstacles: Sequence[Obstacle], inflated: bool
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     centres = np.array([[o.x, o.y] for o in obstacles], dtype=float).reshape(-1, 2)
+    velocities = np.array([[o.vx, o.vy] for o in obstacles], dtype=float).reshape(-1, 2)
     radii = np.array([o.inflated_radius if inflated else o.radius for o in obstacles],
                      dtype=float)
-    return centres, radii
+    return centres, velocities, radii
 
 
-def penetration(points: np.ndarray, obstacles: Sequence[Obstacle],
-                inflated: bool = True) -> np.ndarray:
+def penetration(points: np.ndarray, obstacles: Sequence[Obstacle], inflated: bool = True,
+                times: np.ndarray | None = None) -> np.ndarray:
     """
     Return how deep each point (..., 2) lies inside each obstacle, shape (..., n) [m].
 
     Positive inside, negative outside (then minus the distance to the surface).  The depth
     is taken to the inflated radius ``r_o (1 + eps)`` of (19), or to ``r_o`` with
-    ``inflated=False``.
+    ``inflated=False``.  With ``times`` (one per point, [s] from now) a moving obstacle is
+    taken where it is then.
     """
     points = np.asarray(points, dtype=float)
-    centres, radii = _geometry(obstacles, inflated)
+    centres, velocities, radii = _geometry(obstacles, inflated)
+    if times is not None:
+        centres = centres + np.asarray(times, dtype=float)[..., None, None] * velocities
     d = points[..., None, :] - centres
     c = constraint_19(d[..., 0], d[..., 1], radii)
     return radii * (1.0 - np.sqrt(np.maximum(1.0 + c, 0.0)))

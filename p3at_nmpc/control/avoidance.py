@@ -144,7 +144,7 @@ class AvoidanceCheck:
             return None
         now = max(float(penetration(x_hat[:2], self.obstacles).max()), 0.0)
         points, times = self._checked_points(x_hat, X, U)
-        depth = penetration(points, self.obstacles)  # (points, obstacles)
+        depth = penetration(points, self.obstacles, times=times)  # (points, obstacles)
         deeper = depth.max(axis=1) > now + DEPTH_TOLERANCE
         if not deeper.any():
             return None

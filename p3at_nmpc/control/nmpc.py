@@ -56,7 +56,7 @@ import numpy as np
 from .avoidance import AvoidanceCheck, Blocked, RELEASE_SAMPLES
 from .converged import ConvergedSolver
 from .guards import MAX_TIME, valid_input
-from .ocp import obstacle_slots, OcpSpec, TrackingOcp
+from .ocp import obstacle_slots, OcpSpec, SLOT, TrackingOcp
 from .rti import build_rti
 from .warmstart import PlanShift, SideCommitment
 from ..config import param, SharedConfig
@@ -150,7 +150,7 @@ class NmpcController:
         n_p = self.ocp.n_p
         self._x0 = arg[0:3]
         self._ref = arg[3:3 + 5 * (n + 1)].reshape(n + 1, 5)
-        self._slots = arg[3 + 5 * (n + 1):n_p].reshape(m, 4)
+        self._slots = arg[3 + 5 * (n + 1):n_p].reshape(m, SLOT)
         self._X = arg[n_p:n_p + 3 * (n + 1)].reshape(n + 1, 3)
         self._U = arg[n_p + 3 * (n + 1):n_p + 3 * (n + 1) + 2 * n].reshape(n, 2)
         self._S = arg[n_p + 3 * (n + 1) + 2 * n:]
@@ -158,7 +158,7 @@ class NmpcController:
         self._plan_t = 0.0
         self._offsets = spec.horizon_dt * np.arange(n + 1)
         self._shift = PlanShift(n, spec.horizon_dt)
-        self._commit = SideCommitment(config.commit_margin)
+        self._commit = SideCommitment(config.commit_margin, spec.horizon_dt)
         self._avoidance = AvoidanceCheck(spec.horizon_dt, config.avoidance_lookahead)
         #: Why the last sample stopped the robot (status ``infeasible``), or None.
         self.blocked: Blocked | None = None

@@ -40,9 +40,15 @@ Inactive obstacle slots (up to ``max_obstacles``) carry ``active = 0``: their ro
 get an infinite lower bound (a constraint that never binds) and their slack stays zero, so
 obstacles come and go without rebuilding anything.
 
+Moving obstacles.  A slot also carries the obstacle's velocity: (19) at the point of time
+``tau`` after the sample (``k h`` at node k, ``(k + 1/2) h`` at a midpoint) is taken to the
+centre ``p_o + tau v_o``, where a constant-velocity obstacle will be then, not where it was
+seen; a standing obstacle has ``v_o = 0`` and the constraint is the paper's.
+
 The parameter vector ``p`` is, column-major, ``x0`` (3), the reference ``[xr, yr, thr, vr,
 wr]`` at the ``N + 1`` nodes (5, N + 1), and the obstacle slots ``[xo, yo, r_o (1 + eps),
-active]`` (4, max_obstacles).  The primal vector is ``X`` (3, N + 1), ``U`` (2, N), ``S``.
+active, vxo, vyo]`` (6, max_obstacles).  The primal vector is ``X`` (3, N + 1), ``U`` (2, N),
+``S``.
 """
 
 from __future__ import annotations
@@ -56,7 +62,10 @@ import numpy as np
 from ..model import ca_wrap_angle, error_state, rk4, unicycle
 from ..obstacles import constraint_19, Obstacle
 
-__all__ = ['OcpSpec', 'TrackingOcp', 'obstacle_slots']
+__all__ = ['OcpSpec', 'TrackingOcp', 'obstacle_slots', 'SLOT']
+
+#: Numbers per obstacle slot: ``xo, yo, r_o (1 + eps), active, vxo, vyo``.
+SLOT = 6
 
 
 @dataclass(frozen=True)
@@ -82,7 +91,7 @@ class OcpSpec:
 
 def obstacle_slots(obstacles: Sequence[Obstacle], max_obstacles: int) -> np.ndarray:
     """
-    Return the obstacle part of ``p`` as rows ``[xo, yo, r_o (1 + eps), active]`` (n, 4).
+    Return the obstacle part of ``p``: rows ``[xo, yo, r_o (1 + eps), active, vxo, vyo]``.
 
     Unused slots are inactive (radius 1 keeps (19) finite).  ValueError if there are more
     obstacles than slots.
@@ -91,10 +100,10 @@ def obstacle_slots(obstacles: Sequence[Obstacle], max_obstacles: int) -> np.ndar
     if len(obstacles) > max_obstacles:
         raise ValueError(f'{len(obstacles)} obstacles exceed max_obstacles = {max_obstacles} '
                          '(fixed when the solver is built)')
-    slots = np.zeros((max_obstacles, 4))
+    slots = np.zeros((max_obstacles, SLOT))
     slots[:, 2] = 1.0
     for i, o in enumerate(obstacles):
-        slots[i] = (o.x, o.y, o.inflated_radius, 1.0)
+        slots[i] = (o.x, o.y, o.inflated_radius, 1.0, o.vx, o.vy)
     return slots
 
 
@@ -105,7 +114,7 @@ class TrackingOcp:
         """Build the symbolic pieces: the integrator, the residuals, the constraint (19)."""
         self.spec = spec
         n = spec.horizon_steps
-        self.n_p = 3 + 5 * (n + 1) + 4 * spec.max_obstacles
+        self.n_p = 3 + 5 * (n + 1) + SLOT * spec.max_obstacles
         self.n_w = 3 * (n + 1) + 2 * n + spec.max_obstacles
         x = ca.SX.sym('x', 3)
         u = ca.SX.sym('u', 2)
@@ -126,11 +135,11 @@ class TrackingOcp:
         self.terminal_residual = ca.Function('rN', [x, ref], [sq_m * xe])
 
     def split_p(self, p):
-        """``x0 (3), ref (5, N+1), obstacles (4, n_obs)`` views of a parameter vector."""
+        """``x0 (3), ref (5, N+1), obstacles (SLOT, n_obs)`` views of a parameter vector."""
         n, m = self.spec.horizon_steps, self.spec.max_obstacles
         x0 = p[0:3]
         ref = ca.reshape(p[3:3 + 5 * (n + 1)], 5, n + 1)
-        obs = ca.reshape(p[3 + 5 * (n + 1):], 4, m)
+        obs = ca.reshape(p[3 + 5 * (n + 1):], SLOT, m)
         return x0, ref, obs
 
     def split_w(self, w):
@@ -142,9 +151,10 @@ class TrackingOcp:
         return X, U, S
 
     @staticmethod
-    def obstacle_margin(position, slot):
-        """Return (19) without the slack, for an obstacle slot ``[xo, yo, R, active]``."""
-        return constraint_19(position[0] - slot[0], position[1] - slot[1], slot[2])
+    def obstacle_margin(position, slot, tau):
+        """Return (19) without the slack at ``tau`` [s] after the sample, for a slot."""
+        return constraint_19(position[0] - slot[0] - tau * slot[4],
+                             position[1] - slot[1] - tau * slot[5], slot[2])
 
     @staticmethod
     def initial_gap(x0, x_node):
@@ -175,9 +185,11 @@ class TrackingOcp:
         U = [ca.SX.sym(f'u{k}', 2) for k in range(n)]
         g, lbg, ubg, eq = [], [], [], []
 
-        def rows_19(k: int, position) -> None:
+        h = spec.horizon_dt
+
+        def rows_19(k: int, position, tau: float) -> None:
             for j in range(m):
-                g.append(self.obstacle_margin(position, obs[:, j]) + Z[k][3 + j])
+                g.append(self.obstacle_margin(position, obs[:, j], tau) + Z[k][3 + j])
                 lbg.append(ca.if_else(obs[3, j] > 0.5, 0.0, -ca.inf))
                 ubg.append(ca.inf)
                 eq.append(False)
@@ -198,10 +210,10 @@ class TrackingOcp:
                 ubg += [0.0] * 3
                 eq += [True] * 3
             else:
-                rows_19(k, xk)
-            rows_19(k, self.F_mid(xk, U[k]))
+                rows_19(k, xk, k * h)
+            rows_19(k, self.F_mid(xk, U[k]), (k + 0.5) * h)
         w.append(Z[n])
-        rows_19(n, Z[n][:3])
+        rows_19(n, Z[n][:3], n * h)
         f += ca.sumsqr(self.terminal_residual(Z[n][:3], ref[:, n]))
         lo, hi = self.primal_bounds()
         order = self.staged_order()

@@ -75,6 +75,8 @@ class SafetyCheck:
         self._tolerance = np.array([TOLERANCE_SHARE * o.backoff for o in self.obstacles])
         self._inflated = np.array([o.inflated_radius for o in self.obstacles])
         self._centres = np.array([[o.x, o.y] for o in self.obstacles]).reshape(-1, 2)
+        self._velocities = np.array([[o.vx, o.vy] for o in self.obstacles]).reshape(-1, 2)
+        self._moving = np.flatnonzero(np.any(self._velocities != 0.0, axis=1))
 
     def check(self, pose: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, Intervention | None]:
         """Return the command to send for ``u`` at ``pose``, and the change made (None: none)."""
@@ -85,6 +87,10 @@ class SafetyCheck:
         # The arc keeps out of depth `allowed` if it keeps (19) at the radius R - allowed.
         keep = self._inflated - allowed
         closest, when = _closest(pose, v * SCALES, w, self.lookahead, self._centres)
+        if len(self._moving):
+            j = self._moving
+            closest[:, j], when[:, j] = _closest_moving(
+                pose, v * SCALES, w, self.lookahead, self._centres[j], self._velocities[j])
         bad = closest < keep - 1e-12  # (scales, obstacles)
         if not bad[0].any():
             return u, None
@@ -93,6 +99,37 @@ class SafetyCheck:
         i = int(np.argmax(np.where(bad[0], keep - closest[0], -np.inf)))
         out = np.array([v * SCALES[k], w])
         return out, Intervention(i, self.obstacles[i], float(when[0, i]), float(SCALES[k]))
+
+
+#: Instants of the lookahead at which an arc is checked against a moving obstacle.
+MOVING_SAMPLES = 16
+
+
+def _closest_moving(pose: np.ndarray, speeds: np.ndarray, w: float, lookahead: float,
+                    centres: np.ndarray, velocities: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return the least distance from each moving obstacle to each arc, and when, (S, n) each.
+
+    The robot on the arc of ``(speeds[s], w)`` and the obstacle on its line, both at the same
+    instants (:data:`MOVING_SAMPLES` over the lookahead): where they are at one time, not
+    where their paths cross at different ones.
+    """
+    x, y, theta = float(pose[0]), float(pose[1]), float(pose[2])
+    tau = np.linspace(0.0, lookahead, MOVING_SAMPLES)  # (T,)
+    v = speeds[:, None]  # (S, 1)
+    if abs(w) <= 1e-9:
+        px = x + v * tau * math.cos(theta)  # (S, T)
+        py = y + v * tau * math.sin(theta)
+    else:
+        phi = theta + w * tau
+        px = x + v / w * (np.sin(phi) - math.sin(theta))
+        py = y - v / w * (np.cos(phi) - math.cos(theta))
+    ox = centres[:, 0, None] + velocities[:, 0, None] * tau  # (n, T)
+    oy = centres[:, 1, None] + velocities[:, 1, None] * tau
+    d = np.hypot(px[:, None, :] - ox[None], py[:, None, :] - oy[None])  # (S, n, T)
+    k = np.argmin(d, axis=2)
+    return np.take_along_axis(d, k[..., None], axis=2)[..., 0], tau[k]
 
 
 def _closest(pose: np.ndarray, speeds: np.ndarray, w: float, lookahead: float,

@@ -82,10 +82,11 @@ class PlanShift:
 class SideCommitment:
     """Commit warm-start nodes that head into an obstacle to one side (see module text)."""
 
-    def __init__(self, margin: float) -> None:
-        """``margin`` [m] beyond the inflated radius; 0 turns commitment off."""
+    def __init__(self, margin: float, h: float = 0.25) -> None:
+        """``margin`` [m] beyond the inflated radius (0: off), for plans of ``h`` [s] nodes."""
         self.sides: dict[int, float] = {}
-        self._obstacles = np.zeros((0, 3))
+        self.h = float(h)
+        self._obstacles = np.zeros((0, 5))
         self.margin = margin
 
     @property
@@ -99,8 +100,9 @@ class SideCommitment:
         self._near2 = (self._obstacles[:, 2] + 2.0 * self._margin) ** 2
 
     def set_obstacles(self, slots: np.ndarray) -> None:
-        """Take the active rows of obstacle slots (n, 4): x, y, R, active; forget sides."""
-        self._obstacles = np.array(slots[slots[:, 3] > 0.5, :3])
+        """Take the active obstacle slots (n, SLOT of the OCP); forget sides."""
+        active = slots[slots[:, 3] > 0.5]
+        self._obstacles = np.column_stack([active[:, :3], active[:, 4:6]])
         self.margin = self._margin
         self.reset()
 
@@ -113,13 +115,17 @@ class SideCommitment:
         Commit the nodes ``X[1:]`` in place; return the number of nodes moved.
 
         Sides are kept by obstacle (active slot order) while any node stays within
-        ``r_o (1 + eps) + 2 margin`` of it.
+        ``r_o (1 + eps) + 2 margin`` of it.  A moving obstacle is taken where it is at each
+        node's time.
         """
         if self._margin <= 0.0 or not len(self._obstacles):
             return 0
         obstacles = self._obstacles
-        dx = X[1:, 0:1] - obstacles[:, 0]
-        dy = X[1:, 1:2] - obstacles[:, 1]
+        times = self.h * np.arange(1, len(X))[:, None]
+        cx = obstacles[:, 0] + times * obstacles[:, 3]  # (nodes, obstacles)
+        cy = obstacles[:, 1] + times * obstacles[:, 4]
+        dx = X[1:, 0:1] - cx
+        dy = X[1:, 1:2] - cy
         d2 = dx * dx + dy * dy
         near = d2.min(axis=0) < self._near2
         for j in list(self.sides):
@@ -130,9 +136,10 @@ class SideCommitment:
         moved = 0
         heading = np.stack([np.cos(X[1:, 2]), np.sin(X[1:, 2])], axis=1)
         for j in np.flatnonzero(near):
-            ox, oy, radius = obstacles[j]
+            radius = obstacles[j, 2]
             r_commit = radius + self._margin
-            q = X[1:, :2] - (ox, oy)
+            centre = np.column_stack([cx[:, j], cy[:, j]])
+            q = X[1:, :2] - centre
             dist = np.sqrt(d2[:, j])
             along = np.sum(q * heading, axis=1)
             hit = (dist < r_commit) & (-along > np.cos(COMMIT_HALF_ANGLE) * dist)
@@ -148,7 +155,7 @@ class SideCommitment:
             lateral = side * np.stack([-d[:, 1], d[:, 0]], axis=1)
             a = along[hit][:, None]
             b = np.sqrt(np.maximum(r_commit ** 2 - a ** 2, 0.0))
-            X[1:, :2][hit] = (ox, oy) + a * d + b * lateral
+            X[1:, :2][hit] = centre[hit] + a * d + b * lateral
             tangent = (b * d - a * lateral) / r_commit
             turn = np.arctan2(tangent[:, 1], tangent[:, 0]) - X[1:, 2][hit]
             X[1:, 2][hit] += np.arctan2(np.sin(turn), np.cos(turn))

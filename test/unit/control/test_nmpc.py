@@ -4,6 +4,8 @@ import numpy as np
 from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.control.nmpc import NmpcConfig, NmpcController
 from p3at_nmpc.interfaces import Controller
+from p3at_nmpc.obstacles import Obstacle
+from p3at_nmpc.trajectory import Waypoints
 
 VM = NmpcConfig(codegen=False)
 
@@ -66,3 +68,30 @@ def test_bad_pose_gives_zero_velocity_not_nan():
         assert info.status == 'invalid_input'
     u, info = controller.compute(np.array([2.0, 0.0, 1.57]), 0.0)
     assert info.status == 'ok' and np.all(np.isfinite(u))
+
+
+def _plan_past(obstacle):
+    """Return the plan (and its last info) of 5 samples on a straight line past ``obstacle``."""
+    shared = SharedConfig(obstacles_x=(), obstacles_y=(), obstacles_radius=())
+    controller = NmpcController.from_shared(NmpcConfig(), shared)
+    controller.set_trajectory(Waypoints([0.0, 2.0, 4.0, 6.0], [0.0] * 4, 0.5, closed=False))
+    controller.set_obstacles([obstacle])
+    for k in range(5):
+        _, info = controller.compute(np.array([0.05 * k, 0.0, 0.0]), 0.1 * k)
+    return info.predicted, info, controller.ocp.spec.horizon_dt
+
+
+def test_a_moving_obstacle_is_avoided_where_it_will_be_not_where_it_is():
+    # At (2, -3) now, 0.75 m/s in +y: at (2, 0), on the reference, when the robot gets there.
+    crossing = Obstacle(2.0, -3.0, 0.3, 0.1, vx=0.0, vy=0.75)
+    plan, info, h = _plan_past(crossing)
+    times = h * np.arange(len(plan))
+    centres = np.column_stack([np.full(len(plan), 2.0), -3.0 + 0.75 * times])
+    gaps = np.hypot(*(plan[:, :2] - centres).T) - crossing.inflated_radius
+    standing, _, _ = _plan_past(Obstacle(2.0, -3.0, 0.3, 0.1))
+    detour = np.hypot(*(plan[:, :2] - standing[:, :2]).T).max()
+    print(f'\nleast gap of the plan to the moving obstacle {gaps.min():.3f} m; the plan '
+          f'differs from the one past it standing by up to {detour:.3f} m')
+    assert gaps.min() > -0.01 and info.max_slack < 1e-3
+    assert detour > 0.1  # it reacted to where the obstacle will be
+    assert np.abs(standing[:, 1]).max() < 0.02  # standing where it is, it is no matter

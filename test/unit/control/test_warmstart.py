@@ -25,7 +25,8 @@ def test_shift_interpolates_the_plan_in_time():
 
 def test_commitment_moves_only_nodes_heading_into_the_obstacle():
     commit = SideCommitment(margin=0.2)
-    commit.set_obstacles(np.array([[0.0, 0.0, 0.33, 1.0], [5.0, 5.0, 1.0, 0.0]]))
+    commit.set_obstacles(np.array([[0.0, 0.0, 0.33, 1.0, 0.0, 0.0],
+                                   [5.0, 5.0, 1.0, 0.0, 0.0, 0.0]]))
     X = np.array([[-2.0, 0.0, 0.0],     # node 0 is never moved
                   [-0.45, 0.01, 0.0],   # heading at the centre, 0.45 m off: committed
                   [0.0, 0.4, 0.0],      # beside it, heading past it: left alone
@@ -41,3 +42,16 @@ def test_commitment_moves_only_nodes_heading_into_the_obstacle():
     tangent = np.array([np.cos(X[1, 2]), np.sin(X[1, 2])])
     assert tangent @ X[1, :2] == pytest.approx(0.0, abs=1e-12)  # turned along the circle
     assert tangent[0] > 0.0  # still forward
+
+
+def test_a_moving_obstacle_is_committed_round_where_it_will_be():
+    commit = SideCommitment(margin=0.2, h=0.25)
+    # It stands at (0.5, 0) now and moves at -1 m/s in x: at node 2 (0.5 s) it is at (0, 0).
+    commit.set_obstacles(np.array([[0.5, 0.0, 0.33, 1.0, -1.0, 0.0]]))
+    X = np.array([[-2.0, 0.0, 0.0], [-1.5, 0.0, 0.0], [-0.45, 0.01, 0.0], [2.0, 0.0, 0.0]])
+    assert commit.apply(X) == 1
+    assert np.hypot(*X[2, :2]) == pytest.approx(0.53)  # round its centre at that time
+    still = SideCommitment(margin=0.2, h=0.25)
+    still.set_obstacles(np.array([[0.5, 0.0, 0.33, 1.0, 0.0, 0.0]]))
+    Y = np.array([[-2.0, 0.0, 0.0], [-1.5, 0.0, 0.0], [-0.45, 0.01, 0.0], [2.0, 0.0, 0.0]])
+    assert still.apply(Y) == 0  # standing at x = 0.5 it is 0.95 m from node 2: no commit
