@@ -29,11 +29,17 @@ demo: setup
 	rm -rf $(OUT)
 	$(BIN)/p3at launch --estimator mhe --controller nmpc --duration $(DURATION) --out $(OUT)
 
+# The core's layers use both cores (pytest-xdist); the DDS tests run one at a time, since
+# they time what their processes do. Both parts run, and a failure in either fails the target.
+CORE_TESTS := test/unit test/closed_loop test/lint
+
 test: setup
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 $(CORE_TESTS); core=$$?; \
+	$(BIN)/python -m pytest -q test/ros; ros=$$?; exit $$((core || ros))
 
 test-fast: setup
-	$(BIN)/python -m pytest -q -m 'not slow'
+	$(BIN)/python -m pytest -q -n 2 -m 'not slow' $(CORE_TESTS); core=$$?; \
+	$(BIN)/python -m pytest -q -m 'not slow' test/ros; ros=$$?; exit $$((core || ros))
 
 bench: setup
 	$(BIN)/p3at bench

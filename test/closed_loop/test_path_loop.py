@@ -69,15 +69,16 @@ def test_the_s_route_is_driven_to_its_goal_round_the_obstacle(controller):
     assert steps(result.u).max() <= A_MAX * DT + 0.05
 
 
-def test_replanning_half_way_has_no_step_and_reaches_the_new_goal():
-    sim = system('nmpc', 30.0)
+@pytest.mark.parametrize('controller', ['nmpc', 'dfl'])
+def test_replanning_half_way_has_no_step_and_reaches_the_new_goal(controller):
+    sim = system(controller, 30.0)
     second = poses(np.array([[3.0, 0.0], [3.5, 1.0], [3.0, 2.0], [2.0, 2.5]]))
     first = offer_at(sim, 2.0, poses(ROUTE))
     replan = offer_at(sim, 9.0, second)
     result = sim.run(lambda k, s: (first(k, s), replan(k, s)))
     switch = np.flatnonzero((result.t > 8.5) & (result.t < 10.5))
     around = steps(result.u[switch]).max()
-    print(f'\nlargest |dv| per step around the switch {around:.4f} m/s '
+    print(f'\n{controller}: largest |dv| per step around the switch {around:.4f} m/s '
           f'(a_max dt = {A_MAX * DT:.3f})')
     assert around <= A_MAX * DT + 0.02
     assert sim.loop.follower.state == 'goal_reached'

@@ -19,7 +19,7 @@ from p3at_nmpc.bag.metadata import METADATA_FILE, TopicInfo
 from p3at_nmpc.bag.msgdefs import message_definition
 from p3at_nmpc.bag.reader import read_bag
 from p3at_nmpc.bag.space import BagFullError, RESERVE_FILE
-from p3at_nmpc.bag.writer import BagWriter
+from p3at_nmpc.bag.writer import BagWriter, CHUNK_SIZE
 import pytest
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import PointCloud2
@@ -73,7 +73,10 @@ def test_the_size_limit_is_never_passed_and_the_bag_stays_valid(tmp_path, messag
     print(f'\n{message}-byte messages: {written} written, bag {size} bytes of {limit} '
           f'({size / limit:.1%})')
     assert err.errno == errno.EFBIG and 'max_bag_size = 300000 bytes' in str(err)
-    assert 0.8 * limit < size <= limit
+    # Before a write the writer keeps room for two chunks beyond it and for the close (the
+    # summary and the metadata, 16 kB at most with one topic): the bag fills up to that.
+    floor = limit - 2 * (CHUNK_SIZE + message) - 4096 - 16 * 1024 - message
+    assert floor < size <= limit
     _assert_valid(bag, written)
 
 

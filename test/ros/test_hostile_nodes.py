@@ -26,7 +26,7 @@ from rclpy.qos import QoSProfile
 from support.paths import CONFIG
 import yaml
 
-pytestmark = pytest.mark.ros
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 #: A bound that tells "promptly" from "never" on a loaded machine (measured: 0.1-0.3 s).
 STOP_BOUND = 5.0

@@ -101,6 +101,7 @@ def _assert_one_line(result: subprocess.CompletedProcess, path: Path, words: lis
         assert word in lines[0], (word, lines[0])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('kind', HOSTILE)
 def test_a_node_refuses_a_hostile_file_before_rcl_reads_it(hostile, kind, tmp_path):
     """``plant_node --ros-args --params-file F`` exits 2 with one line (rcl is never run)."""
@@ -119,6 +120,7 @@ def test_p3at_sim_refuses_a_hostile_file_on_one_line(hostile, kind, tmp_path):
     assert not (tmp_path / 'sim').exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('command', [
     ['launch', '--duration', '1', '--no-report'],
     ['compare', '--seeds', '1', '--workers', '1'],

@@ -195,6 +195,7 @@ def test_a_flood_of_big_clouds_keeps_the_memory_bounded(tmp_path):
 
 
 @pytest.mark.parametrize('limit', ['disk', 'max_bag_size'])
+@pytest.mark.slow
 def test_a_full_bag_is_closed_valid_and_the_recorder_goes_on(tmp_path, limit):
     room = small_disk(tmp_path / 'disk', 1024 * 1024) if limit == 'disk' else \
         contextlib.nullcontext(tmp_path)

@@ -16,7 +16,7 @@ from p3at_nmpc.ros.qos import LATCHED, LATEST
 import pytest
 from support.rosprobe import Probe
 
-pytestmark = [pytest.mark.ros]
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 #: Starting Python, rclpy and DDS discovery on the loaded 2-core machine [s].
 STARTUP = 15.0

@@ -217,8 +217,8 @@ def test_s_route_past_an_obstacle_to_the_goal(path_loop, controller):
     sim.assert_healthy()
 
 
-@pytest.mark.parametrize('controller', ['nmpc_node', 'dfl_node'])
-def test_replanned_halfway_the_new_goal_is_reached_without_a_step(path_loop, controller):
+def test_replanned_halfway_the_new_goal_is_reached_without_a_step(path_loop):
+    controller = 'nmpc_node'  # (DFL re-plans alike: test/closed_loop/test_path_loop.py)
     sim = path_loop(controller, shared=start_pose([0.0, 0.0, 0.0]))
     _wait_ready(sim)
     first = sim.send(headings(STRAIGHT))
