@@ -30,6 +30,16 @@
     # Relative back-off eps of (19), one per obstacle, or empty for the default below.
     obstacles.epsilon: []
     obstacles.default_epsilon: 0.1
+    # Obstacle velocities [m/s], one per obstacle, constant (empty: all stand). An obstacle
+    # listed at (x, y) is at (x, y) + (vx, vy) t at plant time t; a runtime change of the list
+    # puts the obstacles where it says at that time, and they move on from there.
+    obstacles.velocity.x: []
+    obstacles.velocity.y: []
+
+    # The laser's pose on the robot, frame laser in base_link [x m, y m, yaw rad]: the plant
+    # casts its rays from there, the controllers place what the scan sees from there: 0.16 m
+    # ahead of the robot's centre, facing forward.
+    sensors.scan.mount: [0.16, 0.0, 0.0]
 
     # Reference trajectory (17): circle | figure_eight | waypoints | path (follow the routes
     # received on 'plan', see the controllers' goal and path parameters). The circle starts at
@@ -76,6 +86,26 @@
     sensors.field_of_view: 6.283185307179586
     # false: the sensors fall silent (fault injection; ground truth is still published).
     sensors.enabled: true
+    # The simulated laser (sensor_msgs/LaserScan on 'scan', frame laser), a SICK LMS200 in
+    # millimetre mode: 180 deg at 0.5 deg (361 rays), scanned in 26.7 ms (37.5 Hz; over the
+    # P3-AT's RS-232 link at 38.4 kbaud the real one delivers about 5 Hz; here 10 Hz, the
+    # control rate). REP-117 ranges:
+    # +inf no return within range_max, -inf a return closer than range_min (the laser inside
+    # an obstacle reads -inf on every ray). false: no scans (sensors.enabled false also
+    # silences it).
+    sensors.scan.enabled: false
+    sensors.scan.rate: 10.0
+    sensors.scan.angle_min: -1.5707963267948966
+    sensors.scan.angle_max: 1.5707963267948966
+    sensors.scan.angle_increment: 0.008726646259971648
+    # Returns closer than range_min read -inf, farther than range_max +inf [m] (LMS200 mm
+    # mode: 8.191 m).
+    sensors.scan.range_min: 0.05
+    sensors.scan.range_max: 8.0
+    # Range noise, standard deviation [m]: the LMS200's 5 mm statistical error (1 sigma),
+    # widened for its +-15 mm systematic error, which a bias-free simulation cannot model
+    # otherwise; Table I's s_R. Noisy returns are clipped to [range_min, range_max].
+    sensors.scan.sigma: 0.01
     # Fault injection: the real [v, w] is scaled and offset (a slipping wheel).
     faults.actuator_scale: [1.0, 1.0]
     faults.actuator_bias: [0.0, 0.0]
@@ -175,6 +205,28 @@
     path.max_length: 1000.0
     path.use_stamps: false
     path.file: ''
+    # Obstacles found in the laser scan beside the known obstacles.* above (which may be
+    # empty): returns clustered (Borges & Aldon's adaptive breakpoints), circles fitted,
+    # walls and the robot itself refused, tracks kept with a constant-velocity Kalman filter
+    # (ros2 param describe gives each one's meaning). from_scan false: known obstacles only.
+    obstacles.from_scan: false
+    obstacles.scan.max_range: 8.0
+    obstacles.scan.range_sigma: 0.01
+    obstacles.scan.breakpoint_lambda: 0.1745329252
+    obstacles.scan.min_points: 4
+    obstacles.scan.radius_min: 0.05
+    obstacles.scan.radius_max: 1.2
+    obstacles.scan.fit_tolerance: 0.03
+    obstacles.scan.wall_sigmas: 4.5
+    obstacles.scan.gate: 0.5
+    obstacles.scan.min_hits: 3
+    obstacles.scan.timeout: 1.0
+    obstacles.scan.accel_sigma: 1.0
+    obstacles.scan.centre_sigma: 0.03
+    obstacles.scan.initial_speed_sigma: 1.0
+    obstacles.scan.min_speed: 0.1
+    obstacles.scan.radius_window: 20
+    obstacles.scan.merge_margin: 0.2
     # Prediction horizon T_H = horizon_steps * horizon_dt: the paper's real robot used
     # N = 20 intervals of 0.25 s (5 s). The shooting grid is independent of the control
     # period dt; the warm start is shifted by interpolation.
@@ -228,6 +280,25 @@
     path.max_length: 1000.0
     path.use_stamps: false
     path.file: ''
+    # As for the NMPC.
+    obstacles.from_scan: false
+    obstacles.scan.max_range: 8.0
+    obstacles.scan.range_sigma: 0.01
+    obstacles.scan.breakpoint_lambda: 0.1745329252
+    obstacles.scan.min_points: 4
+    obstacles.scan.radius_min: 0.05
+    obstacles.scan.radius_max: 1.2
+    obstacles.scan.fit_tolerance: 0.03
+    obstacles.scan.wall_sigmas: 4.5
+    obstacles.scan.gate: 0.5
+    obstacles.scan.min_hits: 3
+    obstacles.scan.timeout: 1.0
+    obstacles.scan.accel_sigma: 1.0
+    obstacles.scan.centre_sigma: 0.03
+    obstacles.scan.initial_speed_sigma: 1.0
+    obstacles.scan.min_speed: 0.1
+    obstacles.scan.radius_window: 20
+    obstacles.scan.merge_margin: 0.2
     # Proportional and derivative gains of (24) (paper: 1.5 and 0.7).
     kp: 1.5
     kd: 0.7

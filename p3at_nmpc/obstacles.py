@@ -17,13 +17,19 @@ the diagnostics -- goes through it:
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+import math
 from typing import Any, Sequence
 
 import numpy as np
 
 from .config import SharedConfig
 
-__all__ = ['Obstacle', 'obstacles_from_config', 'constraint_19', 'penetration', 'clearance']
+__all__ = ['Obstacle', 'obstacles_from_config', 'constraint_19', 'penetration', 'clearance',
+           'same_obstacles', 'TRACK_TOLERANCE']
+
+#: Two obstacle lists are the same obstacles, moved, when each keeps its place in the list
+#: within this distance and radius [m] (a perceived obstacle refined from scan to scan).
+TRACK_TOLERANCE = 0.3
 
 
 @dataclass(frozen=True)
@@ -139,3 +145,11 @@ def clearance(points: np.ndarray, obstacles: Sequence[Obstacle]) -> np.ndarray:
     if not len(obstacles):
         return np.full(points.shape[:-1], np.inf)
     return -penetration(points, obstacles, inflated=False).max(axis=-1)
+
+
+def same_obstacles(old: Sequence[Obstacle], new: Sequence[Obstacle],
+                   tolerance: float = TRACK_TOLERANCE) -> bool:
+    """Return whether ``new`` is ``old`` moved a little: same count, each within ``tolerance``."""
+    return len(old) == len(new) and all(
+        math.hypot(a.x - b.x, a.y - b.y) <= tolerance and abs(a.radius - b.radius) <= tolerance
+        for a, b in zip(old, new))

@@ -8,9 +8,17 @@ the standard deviations of (14) at the current command, so the noise matches the
 estimators use whatever the integration rate.  Sensors give the heading and, for every
 configured landmark within range and field of view, range and bearing with Table I noise.
 
-Two independent random streams (actuator, sensors) are spawned from one seed, so that
+Obstacles (18) move at their constant velocities: obstacle ``i`` listed at ``p_o,i`` is at
+``p_o,i + v_o,i (t - t_0)`` at plant time ``t``, where ``t_0`` is when the list was set (0 at
+the start; the time of a runtime change after one, so a moved obstacle moves on from where it
+was put).  Collisions and clearances are taken against the obstacles where they are at each
+integration step, so an obstacle that runs into a standing robot is a collision too.  The
+laser (:mod:`p3at_nmpc.perception.laser`) casts its rays at them there as well.
+
+Independent random streams (actuator, sensors, laser) are spawned from one seed, so that
 changing what is measured never changes the path the robot's wheels take (common random
-numbers across the paper's four cases).
+numbers across the paper's four cases), and turning the laser on or off changes no other
+draw.
 """
 
 from __future__ import annotations
@@ -23,8 +31,14 @@ from .config import param, SharedConfig
 from .interfaces import Measurement
 from .model import landmark_measurement_np, MotionNoise, rk4_np, wrap_angle
 from .obstacles import clearance, Obstacle, obstacles_from_config
+from .perception.laser import laser_pose, LaserConfig, ray_distances, scan_ranges
 
 __all__ = ['PlantConfig', 'ClockConfig', 'Plant']
+
+#: The children of ``SeedSequence(seed)`` and what they draw: 0 actuator, 1 sensors, 2 the
+#: in-process transport (:mod:`p3at_nmpc.loop.simulation`), 3 the laser, 4 the in-process
+#: transport of the scans.
+_ACTUATOR, _SENSORS, _LASER = 0, 1, 3
 
 
 @dataclass(frozen=True)
@@ -83,10 +97,12 @@ class Plant:
         self.t = 0.0
         self.landmarks = np.column_stack([shared.landmarks_x, shared.landmarks_y]).reshape(-1, 2)
         self.obstacles: tuple[Obstacle, ...] = obstacles_from_config(shared)
+        self._obstacles_since = 0.0  # t_0 of the module text [s]
         self.noise = MotionNoise(tuple(shared.alpha))
-        actuator_seed, sensor_seed = np.random.SeedSequence(shared.seed).spawn(2)
-        self._actuator_rng = np.random.default_rng(actuator_seed)
-        self._sensor_rng = np.random.default_rng(sensor_seed)
+        seeds = np.random.SeedSequence(shared.seed).spawn(_LASER + 1)
+        self._actuator_rng = np.random.default_rng(seeds[_ACTUATOR])
+        self._sensor_rng = np.random.default_rng(seeds[_SENSORS])
+        self._laser_rng = np.random.default_rng(seeds[_LASER])
         self._held_draw = np.zeros(2)
         self._draw_age = np.inf  # time since the held draw was taken [s]
         self.real_control = np.zeros(2)
@@ -95,8 +111,32 @@ class Plant:
         self._inside = self.min_clearance < 0.0
 
     def set_obstacles(self, obstacles: tuple[Obstacle, ...]) -> None:
-        """Replace the obstacles (a runtime parameter change)."""
-        self.obstacles = tuple(obstacles)
+        """
+        Replace the obstacles (a runtime parameter change): they are there now, and move on.
+
+        The same list again changes nothing (a change of another parameter does not put the
+        moving obstacles back).
+        """
+        obstacles = tuple(obstacles)
+        if obstacles != self.obstacles:
+            self.obstacles = obstacles
+            self._obstacles_since = self.t
+
+    def obstacles_at(self, t: float) -> tuple[Obstacle, ...]:
+        """Return the obstacles where they are at plant time ``t`` [s] (module text)."""
+        if not self.obstacles_moving:
+            return self.obstacles
+        return tuple(o.moved(t - self._obstacles_since) for o in self.obstacles)
+
+    @property
+    def obstacles_now(self) -> tuple[Obstacle, ...]:
+        """Return the obstacles where they are at the current plant time."""
+        return self.obstacles_at(self.t)
+
+    @property
+    def obstacles_moving(self) -> bool:
+        """Whether any obstacle moves."""
+        return any(o.moving for o in self.obstacles)
 
     def clip(self, u_cmd: np.ndarray) -> np.ndarray:
         """Clip the command to the bounds (15); a non-finite command is refused."""
@@ -138,7 +178,7 @@ class Plant:
             self.config.actuator_bias)
 
     def _track_clearance(self) -> float:
-        d = float(clearance(self.state[:2], self.obstacles))
+        d = float(clearance(self.state[:2], self.obstacles_now))
         inside = d < 0.0
         if inside and not self._inside:
             self.collisions += 1
@@ -160,6 +200,17 @@ class Plant:
         seen = self._visible(true) & (ranges > 0.0)
         return Measurement(t=t, heading=heading, landmark_ids=np.flatnonzero(seen),
                            ranges=ranges[seen], bearings=bearings[seen])
+
+    def scan(self, laser: LaserConfig) -> np.ndarray:
+        """
+        Return the laser's ranges (REP-117) from the true pose, at the obstacles where they are.
+
+        The laser is at ``sensors.scan.mount`` on the robot; the noise comes from the laser's
+        own stream (module text).
+        """
+        origin = laser_pose(self.state, self.shared.laser_mount)
+        distances = ray_distances(origin, laser.angles, self.obstacles_now)
+        return scan_ranges(distances, laser, self._laser_rng)
 
     def _visible(self, true_range_bearing: np.ndarray) -> np.ndarray:
         c = self.config

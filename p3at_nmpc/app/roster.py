@@ -25,6 +25,8 @@ __all__ = ['Entry', 'ROSTER', 'CLI', 'SIMULATION_SECTIONS', 'SIMULATION', 'STOP_
 SHARED = 'p3at_nmpc.config:SharedConfig'
 #: Where the robot's commands come from: the plant and the estimators read it alike.
 COMMANDS = 'p3at_nmpc.loop.command_mux:CommandConfig'
+#: What the controllers find in the laser scan: obstacles.from_scan, obstacles.scan.*.
+PERCEPTION = 'p3at_nmpc.perception.config:PerceptionConfig'
 
 
 @dataclass(frozen=True)
@@ -46,7 +48,8 @@ class Entry:
 
 ROSTER = (
     Entry('plant_node', 'p3at_plant', 'plant',
-          (SHARED, 'p3at_nmpc.plant:PlantConfig', COMMANDS, 'p3at_nmpc.plant:ClockConfig')),
+          (SHARED, 'p3at_nmpc.plant:PlantConfig', 'p3at_nmpc.perception.laser:LaserConfig',
+           COMMANDS, 'p3at_nmpc.plant:ClockConfig')),
     Entry('ekf_node', 'ekf_estimator', 'estimator',
           (SHARED, 'p3at_nmpc.loop.estimator_loop:EstimatorLoopConfig', COMMANDS,
            'p3at_nmpc.estimation.ekf:EkfConfig'), 'ekf', 'p3at_nmpc.estimation.ekf:Ekf'),
@@ -54,10 +57,10 @@ ROSTER = (
           (SHARED, 'p3at_nmpc.loop.estimator_loop:EstimatorLoopConfig', COMMANDS,
            'p3at_nmpc.estimation.mhe:MheConfig'), 'mhe', 'p3at_nmpc.estimation.mhe:Mhe'),
     Entry('nmpc_node', 'nmpc_controller', 'controller',
-          (SHARED, 'p3at_nmpc.loop.control_loop:ControlLoopConfig',
+          (SHARED, 'p3at_nmpc.loop.control_loop:ControlLoopConfig', PERCEPTION,
            'p3at_nmpc.control.nmpc:NmpcConfig'), 'nmpc', 'p3at_nmpc.control.nmpc:NmpcController'),
     Entry('dfl_node', 'dfl_controller', 'controller',
-          (SHARED, 'p3at_nmpc.loop.control_loop:ControlLoopConfig',
+          (SHARED, 'p3at_nmpc.loop.control_loop:ControlLoopConfig', PERCEPTION,
            'p3at_nmpc.control.dfl:DflConfig'), 'dfl', 'p3at_nmpc.control.dfl:DflController'),
     Entry('recorder_node', 'p3at_recorder', 'recorder',
           (SHARED, 'p3at_nmpc.bag.recording:RecorderConfig')),

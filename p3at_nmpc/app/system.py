@@ -19,10 +19,12 @@ from .params import route_overrides
 from .params_file import load_parameters
 from .path_file import offer_path_file
 from ..config import from_values, SharedConfig
-from ..loop.control_loop import ControlLoopConfig, path_follower
+from ..loop.control_loop import ControlLoopConfig, path_follower, perception_loop
 from ..loop.estimator_loop import EstimatorLoopConfig
 from ..loop.simulation import Simulation
 from ..loop.transport import TransportConfig
+from ..perception.config import PerceptionConfig
+from ..perception.laser import LaserConfig
 from ..plant import PlantConfig
 
 __all__ = ['system_nodes', 'node_values', 'check_values', 'simulation']
@@ -78,7 +80,10 @@ def simulation(estimator: str, controller: str, values: Mapping[str, Mapping[str
         estimator_config=from_values(EstimatorLoopConfig, values[est]),
         transport=from_values(TransportConfig, values.get(roster.SIMULATION, {})),
         estimator_shared=estimator_shared,
-        follower=path_follower(loop_config, controller_shared))
+        follower=path_follower(loop_config, controller_shared),
+        laser=from_values(LaserConfig, values[PLANT]),
+        perception=perception_loop(from_values(PerceptionConfig, values[ctl]),
+                                   controller_shared))
     if sim.loop.follower is not None and loop_config.path_file:
         offer_path_file(sim.loop, loop_config.path_file)
     return sim

@@ -46,7 +46,7 @@ from .detour import Detour, needs_detour, plan_detour, segment_distance
 from .guards import valid_input
 from ..config import param, SharedConfig
 from ..interfaces import ControlInfo
-from ..obstacles import Obstacle, obstacles_from_config
+from ..obstacles import Obstacle, obstacles_from_config, same_obstacles
 from ..trajectory import make_trajectory, Trajectory
 
 __all__ = ['DflConfig', 'DflController']
@@ -116,9 +116,20 @@ class DflController:
         self._detoured = None
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
-        """Replace the obstacles; a detour in progress is dropped."""
+        """
+        Replace the obstacles; a detour in progress is dropped unless its obstacle stays.
+
+        It stays when it is still there, moved a little (a perceived obstacle refined from
+        scan to scan, a moving one on its way).
+        """
         self.obstacles = tuple(obstacles)
-        self.detour = None
+        kept = None
+        if self.detour is not None and self._detoured is not None:
+            kept = next((o for o in self.obstacles
+                         if same_obstacles((self._detoured,), (o,))), None)
+        if kept is None:
+            self.detour = None
+        self._detoured = kept
 
     def compute(self, x_hat: np.ndarray, t: float) -> tuple[np.ndarray, ControlInfo]:
         """Return the command ``[v, w]`` for pose ``x_hat`` at trajectory time ``t`` [s]."""

@@ -63,7 +63,7 @@ from ..config import param, SharedConfig
 from ..interfaces import ControlInfo
 from ..numerics.codegen import Compiled, compiled
 from ..numerics.fastcall import BufferedFunction
-from ..obstacles import Obstacle, obstacles_from_config
+from ..obstacles import Obstacle, obstacles_from_config, same_obstacles
 from ..trajectory import make_trajectory, Trajectory
 
 __all__ = ['NmpcConfig', 'NmpcController']
@@ -182,12 +182,24 @@ class NmpcController:
         return self.ocp.spec.horizon
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
-        """Replace the obstacles (ValueError beyond ``max_obstacles``); nothing is rebuilt."""
+        """
+        Replace the obstacles (ValueError beyond ``max_obstacles``); nothing is rebuilt.
+
+        The same obstacles moved a little (:func:`~p3at_nmpc.obstacles.same_obstacles`: a
+        perceived obstacle refined, a moving one on its way) keep the sides committed to
+        and the avoidance judgement; others start both afresh.
+        """
+        obstacles = tuple(obstacles)
+        same = same_obstacles(self.obstacles, obstacles)
         self._slots[:] = obstacle_slots(obstacles, self.config.max_obstacles)
-        self.obstacles = tuple(obstacles)
+        self.obstacles = obstacles
+        sides = dict(self._commit.sides)
         self._commit.set_obstacles(self._slots)
         self._avoidance.set_obstacles(self.obstacles)
-        self._last_block = None  # new obstacles: judge avoidance afresh
+        if same:
+            self._commit.sides.update(sides)
+        else:
+            self._last_block = None  # new obstacles: judge avoidance afresh
 
     def set_trajectory(self, trajectory: Trajectory) -> None:
         """Track ``trajectory`` from the next sample on; the plan stays the warm start."""

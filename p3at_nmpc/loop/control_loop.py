@@ -69,17 +69,20 @@ import numpy as np
 
 from .commands import CommandHistory
 from .path_follower import FOLLOWING, PathFollower, PathLimits
+from .perception_loop import PerceptionLoop
 from .status import Log, NullLog, Status, worst
 from .supervision import TrackingMonitor, TrajectoryClock
 from ..config import ConfigError, param
 from ..control.avoidance import SLACK_TOLERANCE
 from ..control.safety import Intervention, SafetyCheck
 from ..interfaces import ControlInfo
-from ..obstacles import clearance, penetration
+from ..obstacles import clearance, obstacles_from_config, penetration
 from ..paths.timed_path import ProfileLimits
+from ..perception.config import PerceptionConfig
+from ..perception.laser import Scan
 from ..trajectory import Standstill
 
-__all__ = ['ControlLoopConfig', 'ControlLoop', 'Tick', 'path_follower']
+__all__ = ['ControlLoopConfig', 'ControlLoop', 'Tick', 'path_follower', 'perception_loop']
 
 
 @dataclass(frozen=True)
@@ -147,6 +150,20 @@ def path_follower(config: ControlLoopConfig, shared: Any) -> PathFollower | None
                                    config.path_max_length))
 
 
+def perception_loop(config: PerceptionConfig, shared: Any) -> PerceptionLoop | None:
+    """
+    Return the perception of a controller (None: ``obstacles.from_scan`` is false).
+
+    Its known obstacles are the standing ones of ``obstacles.*``: one that moves is the
+    world's (the plant's), and a controller cannot know where it is now; it finds it in the
+    scan.
+    """
+    if not config.from_scan:
+        return None
+    known = [o for o in obstacles_from_config(shared) if not o.moving]
+    return PerceptionLoop(config, known, shared.laser_mount, shared.obstacle_epsilon)
+
+
 @dataclass
 class Tick:
     """What one control step publishes."""
@@ -175,15 +192,19 @@ class ControlLoop:
     """A controller behind the loop of the module text; times are seconds on one clock."""
 
     def __init__(self, controller: Any, config: ControlLoopConfig, dt: float,
-                 log: Log | None = None, follower: PathFollower | None = None) -> None:
+                 log: Log | None = None, follower: PathFollower | None = None,
+                 perception: PerceptionLoop | None = None) -> None:
         """
         Run ``controller`` every ``dt`` [s] with the loop's ``config``.
 
         With a ``follower`` (:func:`path_follower`) the loop tracks the routes it is given
-        (:meth:`on_path`), not the controller's own trajectory.
+        (:meth:`on_path`), not the controller's own trajectory; with ``perception`` it
+        avoids the obstacles found in the scans it is given (:meth:`on_scan`) beside the
+        known ones, set afresh at every tick.
         """
         self.controller = controller
         self.follower = follower
+        self.perception = perception
         self.config = config
         self.dt = float(dt)
         self.log = log or NullLog()
@@ -215,9 +236,38 @@ class ControlLoop:
         return self.controller.obstacles
 
     def set_obstacles(self, obstacles: Any) -> None:
-        """Give the controller and the safety check new obstacles."""
+        """Give the controller and the safety check new (known) obstacles."""
+        if self.perception is not None:
+            self.perception.set_known(obstacles)
+            obstacles = self.perception.obstacles(self._last_tick or 0.0, self.at_tick,
+                                                  self._obstacle_limit())
         self.controller.set_obstacles(obstacles)
         self.safety.set_obstacles(self.controller.obstacles)
+
+    def _obstacle_limit(self) -> int | None:
+        return getattr(getattr(self.controller, 'config', None), 'max_obstacles', None)
+
+    def configure_perception(self, config: PerceptionConfig) -> None:
+        """Take a runtime change of the perception parameters."""
+        if self.perception is not None:
+            self.perception.configure(config)
+
+    def on_scan(self, scan: Scan) -> None:
+        """
+        Take a laser scan (taken at ``scan.t``): perception places it with the estimate.
+
+        The latest estimate is carried to the scan's stamp under the commands sent since
+        (or taken as it is for a scan older than it); before any estimate a scan is unused.
+        """
+        if self.perception is None or self._pose is None:
+            return
+        pose = self._pose
+        if self._stamp > 0.0 and scan.t > self._stamp:
+            pose = self.history.predict(pose, self._stamp, scan.t)
+        reason = self.perception.on_scan(scan, pose)
+        if reason is not None:
+            self.log.warning(f'refused a scan ({self.perception.scans_refused} so far): '
+                             f'{reason}', every=5.0)
 
     def on_path(self, poses: np.ndarray, frame: str, stamps: np.ndarray | None = None,
                 stamp: float | None = None) -> str | None:
@@ -315,6 +365,10 @@ class ControlLoop:
         if self.config.latency_compensation and self._stamp > 0.0:
             pose = self.history.predict(pose, self._stamp, now)
         self.at_tick = pose
+        if self.perception is not None:
+            self.controller.set_obstacles(self.perception.obstacles(now, pose,
+                                                                    self._obstacle_limit()))
+            self.safety.set_obstacles(self.controller.obstacles)
         route_changed = False
         if self.follower is not None:
             route_changed = self._start_path(pose, now)
@@ -534,6 +588,8 @@ class ControlLoop:
         }
         if math.isfinite(self._least_clearance):
             values['estimate_clearance_m'] = round(self._least_clearance, 4)
+        if self.perception is not None:
+            values.update(self.perception.values())
         ok = 'tracking'
         follower = self.follower
         if follower is not None:

@@ -15,7 +15,13 @@ The simulated P3-AT's loop: commands in, the true state integrated, samples out.
   ``sensors.enabled`` is false.  A late tick (a starved process) thus still integrates at
   ``rate`` and still samples every ``dt``, with the samples' own stamps: only their delivery
   is late.  After a stall of the loop (a suspended process) at most one second is integrated,
-  so the robot does not jump.
+  so the robot does not jump;
+- with a :class:`~p3at_nmpc.perception.laser.LaserConfig` (``laser``), the steps land on every
+  scan time too, every ``1 / sensors.scan.rate`` from the start, and each tick keeps the
+  :class:`~p3at_nmpc.perception.laser.Scan` of every scan time passed for
+  :meth:`PlantLoop.drain_scans`: the laser cast from the true pose at that time against the
+  obstacles where they are then (:meth:`Plant.scan <p3at_nmpc.plant.Plant.scan>`).  No scans
+  while ``sensors.scan.enabled`` or ``sensors.enabled`` is false, or without ``laser``.
 
 Watchdog: no valid command for ``cmd_vel_timeout`` seconds stops the robot (logged and
 counted in ``watchdog_stops``).  A command that could not be read (NaN, Inf) is counted in
@@ -34,6 +40,7 @@ from .command_mux import CommandConfig, CommandMux
 from .status import Log, NullLog, Status, worst
 from ..interfaces import Measurement
 from ..obstacles import clearance
+from ..perception.laser import LaserConfig, Scan
 from ..plant import Plant
 
 __all__ = ['PlantLoop', 'Sample']
@@ -59,9 +66,17 @@ class PlantLoop:
     """The plant behind the loop of the module text; times are seconds on one clock."""
 
     def __init__(self, plant: Plant, start: float, log: Log | None = None,
-                 commands: CommandConfig = CommandConfig()) -> None:
-        """Integrate ``plant`` from time ``start`` [s]; the first sample is due at once."""
+                 commands: CommandConfig = CommandConfig(),
+                 laser: LaserConfig | None = None) -> None:
+        """
+        Integrate ``plant`` from time ``start`` [s]; the first sample is due at once.
+
+        ``laser`` (None: no scans) may be replaced at run time; the first scan is due at once.
+        """
         self.plant = plant
+        self.laser = laser
+        self._next_scan = float(start)
+        self._scans: list[Scan] = []
         self.log = log or NullLog()
         self.mux = CommandMux(commands, plant.config.cmd_vel_timeout, self.log)
         self.start = float(start)
@@ -103,17 +118,24 @@ class PlantLoop:
         t = max(self._last_tick, now - MAX_STEP)
         if self._next_sample < t:  # samples lost in a stall longer than MAX_STEP
             self._next_sample = t
+        scanning = self.scanning
+        if self._next_scan < t:  # scans lost in a stall, or while the laser was off
+            self._next_scan = t
         h = 1.0 / self.plant.config.rate
         samples = []
         while t < now:
             end = min(t + h, now)
             if t < self._next_sample < end - 1e-9:
                 end = self._next_sample  # land on the sample time
+            if scanning and t < self._next_scan < end - 1e-9:
+                end = self._next_scan  # and on the scan time
             gap = self.plant.step(self.held_command(end), end - t)
             self._least = min(self._least, gap)
             self.plant.t = end - self.start
             if self.sample_due(end):
                 samples.append(self.sample(end))
+            if scanning and end + 1e-9 >= self._next_scan:
+                self._scans.append(self.scan(end))
             t = end
         self._last_tick = now
         self._count_tick(now)
@@ -135,9 +157,31 @@ class PlantLoop:
         if self._next_sample <= now:
             self._next_sample = now + dt
         z = self.plant.measure(now) if self.plant.config.sensors_enabled else None
-        here = float(clearance(self.plant.state[:2], self.plant.obstacles))
+        here = float(clearance(self.plant.state[:2], self.plant.obstacles_now))
         least, self._least = min(self._least, here), math.inf
         return Sample(now, self.plant.state.copy(), self.plant.velocity(), z, least)
+
+    @property
+    def scanning(self) -> bool:
+        """Whether the laser scans (a ``laser`` config, enabled, and the sensors on)."""
+        return (self.laser is not None and self.laser.enabled
+                and self.plant.config.sensors_enabled)
+
+    def scan(self, now: float) -> Scan:
+        """Take the scan of time ``now`` [s] (the laser must be configured)."""
+        laser = self.laser
+        if laser is None:
+            raise ValueError('a scan needs a LaserConfig')
+        self._next_scan += laser.period
+        if self._next_scan <= now:
+            self._next_scan = now + laser.period
+        return Scan(now, self.plant.scan(laser), laser.angle_min, laser.angle_increment,
+                    laser.range_min, laser.range_max)
+
+    def drain_scans(self) -> list[Scan]:
+        """Return the scans taken since the last call, oldest first, and forget them."""
+        scans, self._scans = self._scans, []
+        return scans
 
     def _count_tick(self, now: float) -> None:
         since, ticks = self._rate_window

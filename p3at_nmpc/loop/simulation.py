@@ -37,11 +37,13 @@ import numpy as np
 from .control_loop import ControlLoop, ControlLoopConfig
 from .estimator_loop import Estimate, EstimatorLoop, EstimatorLoopConfig, NS
 from .path_follower import PathFollower
+from .perception_loop import PerceptionLoop
 from .plant_loop import PlantLoop, Sample
 from .transport import Link, TransportConfig
 from ..config import SharedConfig
 from ..evaluation.run_log import RunLog, SimResult
 from ..interfaces import ControlInfo, Controller, Estimator
+from ..perception.laser import LaserConfig
 from ..plant import Plant, PlantConfig
 from ..trajectory import Trajectory
 
@@ -90,26 +92,32 @@ class Simulation:
                  estimator_config: EstimatorLoopConfig = EstimatorLoopConfig(),
                  transport: TransportConfig = TransportConfig(),
                  estimator_shared: SharedConfig | None = None,
-                 follower: PathFollower | None = None) -> None:
+                 follower: PathFollower | None = None, laser: LaserConfig | None = None,
+                 perception: PerceptionLoop | None = None) -> None:
         """
         Set up the run; ``transport`` says how the nodes' messages travel.
 
         ``shared`` is the plant's world; the estimator's loop reads ``estimator_shared``
         (default: the same), as each node reads its own parameters.  A ``follower`` makes
-        the controller's loop follow the paths given to ``self.loop.on_path``.
+        the controller's loop follow the paths given to ``self.loop.on_path``; with a
+        ``laser`` the plant scans, and the scans reach the controller's ``perception`` over
+        the ``sensors`` link.
         """
         self.shared = shared
         self.duration = float(duration)
         self.plant = Plant(shared, plant_config)
-        self.plant_loop = PlantLoop(self.plant, 0.0)
+        self.plant_loop = PlantLoop(self.plant, 0.0, laser=laser)
         self.controller = controller
-        self.loop = ControlLoop(controller, loop_config, shared.dt, follower=follower)
+        self.loop = ControlLoop(controller, loop_config, shared.dt, follower=follower,
+                                perception=perception)
         self.estimator = estimator
         self.estimator_loop = (EstimatorLoop(estimator, estimator_shared or shared,
                                              estimator_config)
                                if estimator is not None else None)
         self.transport = transport
-        rng = np.random.default_rng(np.random.SeedSequence(shared.seed).spawn(3)[2])
+        streams = np.random.SeedSequence(shared.seed).spawn(5)
+        rng = np.random.default_rng(streams[2])
+        scan_rng = np.random.default_rng(streams[4])  # scans leave the other links' draws
         t = transport if transport.enabled else TransportConfig(
             sensors_delay=0.0, sensors_jitter=0.0, odometry_delay=0.0, odometry_jitter=0.0,
             cmd_vel_delay=0.0, cmd_vel_jitter=0.0, drop=transport.drop, controller_phase=0.0)
@@ -119,6 +127,7 @@ class Simulation:
             'odometry': Link(t.odometry_delay, t.odometry_jitter, t.drop, rng),
             'cmd_plant': Link(t.cmd_vel_delay, t.cmd_vel_jitter, t.drop, rng),
             'cmd_estimator': Link(t.cmd_vel_delay, t.cmd_vel_jitter, t.drop, rng),
+            'scan': Link(t.sensors_delay, t.sensors_jitter, t.drop, scan_rng),
         }
         phase = t.controller_phase if t.controller_phase >= 0.0 else rng.random()
         self.controller_phase = float(phase) * shared.dt
@@ -181,6 +190,9 @@ class Simulation:
             self._before_sample()
         for sample in self.plant_loop.tick(t):
             self._sample(sample)
+        for scan in self.plant_loop.drain_scans():  # taken or not, never kept
+            if self.loop.perception is not None:
+                self._send('scan', scan.t, lambda now, scan=scan: self.loop.on_scan(scan))
 
     def _sample(self, sample: Sample) -> None:
         t = _seconds(_ns(sample.t))  # the stamp, as the estimates carry it

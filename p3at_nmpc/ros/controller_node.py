@@ -29,6 +29,10 @@ reader has it.
 
 Obstacles and the trajectory come from the shared (``/**``) parameters; obstacles may change
 at run time (more than the NMPC's ``max_obstacles`` is refused), the trajectory may not.
+With ``obstacles.from_scan`` (:mod:`p3at_nmpc.loop.perception_loop`) it subscribes ``scan``
+(``sensor_msgs/LaserScan``, the sensor-data profile) and avoids what it finds there beside
+its known ``obstacles.*``; what it avoids goes out on ``obstacles/detected``
+(``visualization_msgs/MarkerArray``, velocities as arrows) at every step.
 With ``trajectory.kind: path`` the controller follows the routes it receives on ``plan``
 (``nav_msgs/Path``, volatile and transient-local writers alike; see
 :mod:`p3at_nmpc.loop.path_follower`), or first the one of ``path.file``; ``reference/path``
@@ -43,24 +47,32 @@ from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry, Path
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Bool
+from visualization_msgs.msg import MarkerArray
 
 from .conversions import (MessageError, odometry_msg, path_msg, pose_from_odometry,
-                          poses_from_path, stamp_to_seconds, twist_msg)
+                          poses_from_path, scan_from_msg, stamp_to_seconds, twist_msg)
 from .graph import GRAPH_PERIOD, publishers
+from .markers import obstacle_markers
 from .node_base import ConfiguredNode, level_byte, RosLog
 from .qos import LATCHED, RELIABLE, subscribe_any_durability
 from ..app import roster
 from ..app.path_file import offer_path_file
 from ..config import ConfigError, SharedConfig
-from ..loop.control_loop import ControlLoop, ControlLoopConfig, path_follower
+from ..loop.control_loop import ControlLoop, ControlLoopConfig, path_follower, perception_loop
 from ..loop.status import Status
 from ..obstacles import obstacles_from_config
+from ..perception.config import PerceptionConfig
 
 __all__ = ['ControllerNode']
 
 #: How long the shutdown waits for the readers to acknowledge the last zero command [s].
 SHUTDOWN_ACK_TIMEOUT = 0.5
+#: ``obstacles/detected`` goes out when what the controller avoids changed, at most this
+#: often [s] (2 Hz: for rviz and the bag, not for control).
+DETECTED_PERIOD = 0.5
 
 
 class ControllerNode(ConfiguredNode):
@@ -75,6 +87,7 @@ class ControllerNode(ConfiguredNode):
         """
         super().__init__(entry.node, {'shared': (SharedConfig, ''),
                                       'loop': (ControlLoopConfig, ''),
+                                      'perception': (PerceptionConfig, ''),
                                       'controller': (roster.load(entry.sections[-1]), '')},
                          **kwargs)
         shared = self.config('shared')
@@ -84,7 +97,15 @@ class ControllerNode(ConfiguredNode):
             raise ConfigError(str(err)) from None
         loop = self.config('loop')
         self.loop = ControlLoop(controller, loop, shared.dt, RosLog(self),
-                                path_follower(loop, shared))
+                                path_follower(loop, shared),
+                                perception_loop(self.config('perception'), shared))
+        self._detected_pub = None
+        self._detected: tuple = ()
+        self._detected_at = -float('inf')
+        if self.loop.perception is not None:
+            self.create_subscription(LaserScan, 'scan', self._on_scan, qos_profile_sensor_data)
+            self._detected_pub = self.create_publisher(MarkerArray, 'obstacles/detected',
+                                                       RELIABLE)
         self._stamped = shared.cmd_vel_stamped
         self.create_subscription(Odometry, 'odometry/filtered', self._on_odometry, RELIABLE)
         self._cmd_type = TwistStamped if self._stamped else Twist
@@ -141,6 +162,19 @@ class ControllerNode(ConfiguredNode):
             return
         self.loop.on_path(poses, msg.header.frame_id, stamps, stamp_to_seconds(msg.header.stamp))
 
+    def _publish_detected(self, now: float, stamp: Any) -> None:
+        """Publish what the loop avoids when it changed, at most every DETECTED_PERIOD."""
+        obstacles = self.loop.obstacles
+        if now - self._detected_at < DETECTED_PERIOD or obstacles == self._detected:
+            return
+        self._detected, self._detected_at = obstacles, now
+        self._detected_pub.publish(obstacle_markers(obstacles, stamp, 'obstacles/detected',
+                                                    (0.9, 0.6, 0.1)))
+
+    def _on_scan(self, msg: LaserScan) -> None:
+        """Give the loop's perception a scan (a bad one is refused there, and counted)."""
+        self.loop.on_scan(scan_from_msg(msg))
+
     def _on_e_stop(self, msg: Bool) -> None:
         self.loop.hold('e_stop', 'e_stop engaged' if msg.data else None)
 
@@ -172,6 +206,8 @@ class ControllerNode(ConfiguredNode):
             self._predicted_pub.publish(path_msg(stamp, tick.predicted))
         if tick.route_changed:
             self._publish_reference_path()
+        if self._detected_pub is not None:
+            self._publish_detected(now.nanoseconds * 1e-9, stamp)
 
     def check_config(self, key: str, config: Any) -> str | None:
         """Refuse more obstacles than the controller can take."""
@@ -190,6 +226,8 @@ class ControllerNode(ConfiguredNode):
             self.get_logger().info(f'obstacles now {len(self.loop.obstacles)}')
         elif key == 'loop':
             self.loop.configure(config)
+        elif key == 'perception':
+            self.loop.configure_perception(config)
         else:
             self.controller.update_config(config)
 

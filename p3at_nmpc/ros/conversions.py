@@ -7,6 +7,7 @@ malformed or non-finite, so that a node can count, warn (throttled) and carry on
 
 from __future__ import annotations
 
+import array
 import math
 from typing import Sequence
 
@@ -14,20 +15,23 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, Quaternion, Twist, TwistStamped
 from nav_msgs.msg import Odometry, Path
 import numpy as np
-from sensor_msgs.msg import Imu, PointCloud2, PointField
+from sensor_msgs.msg import Imu, LaserScan, PointCloud2, PointField
 
 from ..interfaces import Measurement
+from ..perception.laser import Scan
 
 __all__ = [
-    'MessageError', 'ODOM_FRAME', 'BASE_FRAME', 'poses_from_path',
+    'MessageError', 'ODOM_FRAME', 'BASE_FRAME', 'poses_from_path', 'scan_from_msg',
     'seconds_to_stamp', 'stamp_to_seconds', 'yaw_to_quaternion', 'quaternion_to_yaw',
     'odometry_msg', 'pose_from_odometry', 'heading_msg', 'parse_heading',
     'LANDMARK_FIELDS', 'landmarks_msg', 'parse_landmarks', 'measurement_from_msgs',
-    'twist_msg', 'command_from_twist', 'path_msg',
+    'twist_msg', 'command_from_twist', 'path_msg', 'LASER_FRAME', 'scan_msg',
 ]
 
 ODOM_FRAME = 'odom'
 BASE_FRAME = 'base_link'
+#: The laser's frame, at ``sensors.scan.mount`` in ``base_link``.
+LASER_FRAME = 'laser'
 
 
 class MessageError(ValueError):
@@ -167,6 +171,28 @@ def landmarks_msg(stamp: Time, ids: Sequence[int], ranges: Sequence[float],
     return msg
 
 
+def scan_msg(stamp: Time, scan: Scan, scan_time: float) -> LaserScan:
+    """
+    Return the ``scan`` LaserScan of a :class:`~p3at_nmpc.perception.laser.Scan` (REP-117).
+
+    ``angle_max`` is the last ray's angle; every ray of the simulated scan is taken at one
+    instant (``time_increment`` 0); ``scan_time`` is the time between scans [s].
+    """
+    msg = LaserScan()
+    msg.header.stamp = stamp
+    msg.header.frame_id = LASER_FRAME
+    n = len(scan.ranges)
+    msg.angle_min = float(scan.angle_min)
+    msg.angle_max = float(scan.angle_min + scan.angle_increment * max(n - 1, 0))
+    msg.angle_increment = float(scan.angle_increment)
+    msg.time_increment = 0.0
+    msg.scan_time = float(scan_time)
+    msg.range_min = float(scan.range_min)
+    msg.range_max = float(scan.range_max)
+    msg.ranges = array.array('f', np.asarray(scan.ranges, dtype=np.float32).tobytes())
+    return msg
+
+
 def parse_landmarks(msg: PointCloud2, n_landmarks: int
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """
@@ -277,3 +303,10 @@ def poses_from_path(msg: Path) -> tuple[np.ndarray, np.ndarray]:
                      dtype=float).reshape(-1, 3)
     stamps = np.array([stamp_to_seconds(p.header.stamp) for p in msg.poses], dtype=float)
     return poses, stamps
+
+
+def scan_from_msg(msg: LaserScan) -> Scan:
+    """Return a received ``scan`` as a :class:`~p3at_nmpc.perception.laser.Scan`, unchecked."""
+    return Scan(stamp_to_seconds(msg.header.stamp), np.asarray(msg.ranges, dtype=float),
+                msg.angle_min, msg.angle_increment, msg.range_min, msg.range_max,
+                msg.angle_max)

@@ -11,6 +11,8 @@ degrees of freedom as draws, and the sample mean is normal with standard deviati
 import numpy as np
 from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.model import landmark_measurement_np, MotionNoise, rk4_np, wrap_angle
+from p3at_nmpc.obstacles import Obstacle
+from p3at_nmpc.perception.laser import LaserConfig
 from p3at_nmpc.plant import Plant, PlantConfig
 import pytest
 from scipy import stats
@@ -287,3 +289,85 @@ def test_without_obstacles_the_clearance_is_infinite():
     plant, worst = drive_straight(NO_OBSTACLES, seconds=0.5)
     assert plant.collisions == 0
     assert np.all(np.isinf(worst))
+
+
+# --- moving obstacles -------------------------------------------------------------------------
+
+
+MOVING = {'obstacles_x': (3.0, -2.0), 'obstacles_y': (0.0, 1.0), 'obstacles_radius': (0.3, 0.2),
+          'obstacles_velocity_x': (-0.5, 0.0), 'obstacles_velocity_y': (0.25, 0.0)}
+
+
+def test_a_moving_obstacle_is_where_its_velocity_says():
+    plant = Plant(shared(alpha=NO_NOISE, **MOVING))
+    for _ in range(20):
+        plant.step(np.zeros(2), 0.1)
+    moving, standing = plant.obstacles_now
+    assert plant.t == pytest.approx(2.0)
+    assert (moving.x, moving.y) == pytest.approx((2.0, 0.5))
+    assert (standing.x, standing.y) == (-2.0, 1.0)
+    assert plant.obstacles_moving
+    assert (plant.obstacles_at(4.0)[0].x, plant.obstacles_at(4.0)[0].y) == pytest.approx(
+        (1.0, 1.0))
+
+
+def test_a_moving_obstacle_that_runs_into_a_standing_robot_is_a_collision():
+    world = {'obstacles_x': (2.0,), 'obstacles_y': (0.0,), 'obstacles_radius': (0.25,),
+             'obstacles_velocity_x': (-1.0,), 'obstacles_velocity_y': (0.0,)}
+    plant = Plant(shared(alpha=NO_NOISE, **world))
+    worst = [plant.step(np.zeros(2), 0.1) for _ in range(40)]  # it passes through by 2.25 s
+    np.testing.assert_array_equal(plant.state, np.zeros(3))
+    assert plant.collisions == 1
+    assert plant.min_clearance == pytest.approx(-0.25, abs=1e-9)
+    # Clearance |2 - t| - 0.25: inside for 1.75 < t < 2.25.
+    assert worst[0] == pytest.approx(1.65)
+    assert np.count_nonzero(np.array(worst) < 0) == 6  # samples ending at 1.8 .. 2.3 s
+
+
+def test_a_runtime_change_of_the_obstacles_puts_them_there_now():
+    plant = Plant(shared(alpha=NO_NOISE, **MOVING))
+    for _ in range(10):
+        plant.step(np.zeros(2), 0.1)
+    plant.set_obstacles(plant.obstacles)  # the same list: nothing moves back
+    assert plant.obstacles_now[0].x == pytest.approx(2.5)
+    plant.set_obstacles((Obstacle(4.0, 0.0, 0.3, vx=-0.5),))
+    assert plant.obstacles_now[0].x == pytest.approx(4.0)
+    plant.step(np.zeros(2), 1.0)
+    assert plant.obstacles_now[0].x == pytest.approx(3.5)
+
+
+# --- the laser --------------------------------------------------------------------------------
+
+
+def test_the_scan_sees_an_obstacle_from_the_mount_where_it_is_now():
+    world = {'obstacles_x': (3.0,), 'obstacles_y': (0.0,), 'obstacles_radius': (0.5,),
+             'obstacles_velocity_x': (-0.5,), 'obstacles_velocity_y': (0.0,)}
+    laser = LaserConfig(enabled=True, sigma=0.0)
+    plant = Plant(shared(alpha=NO_NOISE, laser_mount=(0.16, 0.0, 0.0), **world))
+    ahead = laser.count // 2
+    assert plant.scan(laser)[ahead] == pytest.approx(3.0 - 0.5 - 0.16)
+    plant.step(np.zeros(2), 2.0)
+    assert plant.scan(laser)[ahead] == pytest.approx(2.0 - 0.5 - 0.16)
+
+
+def test_the_laser_noise_changes_no_other_draw():
+    a, b = Plant(shared(alpha=ALPHA, seed=4)), Plant(shared(alpha=ALPHA, seed=4))
+    # The laser's draws are its own stream, not a copy of the sensors' (or the actuator's).
+    world = {'obstacles_x': (3.0,), 'obstacles_y': (0.0,), 'obstacles_radius': (0.5,)}
+    c = Plant(shared(alpha=ALPHA, seed=4, **world))
+    # One ray, to 2.34 m.
+    laser = LaserConfig(enabled=True, sigma=1.0, angle_min=0.0, angle_max=0.001)
+    z_laser = c.scan(laser)[0] - (3.0 - 0.5 - 0.16)
+    z_heading = (c.measure().heading - c.state[2]) / c.shared.sigma_heading
+    u = np.array([0.8, 0.3])
+    c.step(u, 0.01)
+    z_actuator = (c.velocity()[0] - u[0]) / np.sqrt(MotionNoise(ALPHA).variances(u)[0])
+    assert min(abs(z_laser - z_heading), abs(z_laser - z_actuator)) > 1e-6
+    u = np.array([0.8, 0.3])
+    for _ in range(10):
+        a.scan(LaserConfig(enabled=True))
+        za, zb = a.measure(), b.measure()
+        np.testing.assert_array_equal(za.ranges, zb.ranges)
+        a.step(u, 0.1)
+        b.step(u, 0.1)
+        np.testing.assert_array_equal(a.state, b.state)

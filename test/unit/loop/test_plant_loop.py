@@ -1,9 +1,10 @@
-"""The plant's loop (loop/plant_loop.py): the held command, the watchdog, the samples."""
+"""The plant's loop (loop/plant_loop.py): the held command, the watchdog, samples, scans."""
 
 import numpy as np
 from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.loop.plant_loop import PlantLoop
 from p3at_nmpc.loop.status import ERROR, MemoryLog, OK, WARN
+from p3at_nmpc.perception.laser import LaserConfig
 from p3at_nmpc.plant import Plant, PlantConfig
 import pytest
 
@@ -105,3 +106,68 @@ def test_a_collision_is_an_error_and_each_sample_carries_its_least_clearance():
 def test_silent_sensors_give_samples_without_measurements():
     loop = PlantLoop(Plant(NO_NOISE, PlantConfig(sensors_enabled=False)), START)
     assert loop.sample(START).measurement is None
+
+
+# --- the laser --------------------------------------------------------------------------------
+
+
+AHEAD = SharedConfig(alpha=(0.0, 0.0, 0.0, 0.0), initial_pose=(0.0, 0.0, 0.0),
+                     obstacles_x=(4.0,), obstacles_y=(0.0,), obstacles_radius=(0.5,),
+                     obstacles_velocity_x=(-0.5,), obstacles_velocity_y=(0.0,),
+                     laser_mount=(0.16, 0.0, 0.0))
+
+
+def test_scans_come_at_the_scan_rate_with_their_own_stamps():
+    laser = LaserConfig(enabled=True, rate=37.5, sigma=0.0)
+    loop = PlantLoop(Plant(AHEAD, PlantConfig(cmd_vel_timeout=60.0)), START, laser=laser)
+    first = loop.scan(START)
+    scans = []
+    for k in range(1, 201):  # 2 s at 100 Hz
+        loop.tick(START + k / 100.0)
+        scans.extend(loop.drain_scans())
+    assert loop.drain_scans() == []
+    assert first.t == START and len(scans) == 75
+    np.testing.assert_allclose([s.t - START for s in scans],
+                               [k / 37.5 for k in range(1, 76)], atol=1e-9)
+    # Each scan is cast at its own time: the obstacle comes at 0.5 m/s, the robot stands.
+    ahead = laser.count // 2
+    for scan in [first] + scans:
+        assert scan.ranges[ahead] == pytest.approx(4.0 - 0.5 * (scan.t - START) - 0.5 - 0.16,
+                                                   abs=1e-9)
+    assert len(first.ranges) == laser.count and first.angle_min == laser.angle_min
+
+
+def test_landing_on_scan_times_keeps_the_samples():
+    plain = PlantLoop(Plant(SharedConfig(), PlantConfig(cmd_vel_timeout=60.0)), START)
+    scanning = PlantLoop(Plant(SharedConfig(), PlantConfig(cmd_vel_timeout=60.0)), START,
+                         laser=LaserConfig(enabled=True, rate=37.5))  # between the steps
+    for loop in (plain, scanning):
+        loop.on_command(np.array([0.5, 0.4]), START)
+    expected, got = ticks(plain, START, START + 1.0), ticks(scanning, START, START + 1.0)
+    assert [s.t for s in got] == pytest.approx([s.t for s in expected], abs=1e-12)
+    for a, b in zip(got, expected):  # the same noise draws; steps split at scan times
+        np.testing.assert_allclose(a.pose, b.pose, atol=1e-9)
+        np.testing.assert_allclose(a.measurement.ranges, b.measurement.ranges, atol=1e-12)
+    # The first at the first step (no scan was taken at the start), then at k / 37.5 s.
+    assert len(scanning.drain_scans()) == 38 and plain.drain_scans() == []
+
+
+@pytest.mark.parametrize('plant_config, laser', [
+    (PlantConfig(), LaserConfig(enabled=False)),
+    (PlantConfig(sensors_enabled=False), LaserConfig(enabled=True)),
+    (PlantConfig(), None),
+])
+def test_no_scans_while_the_laser_or_the_sensors_are_off(plant_config, laser):
+    loop = PlantLoop(Plant(AHEAD, plant_config), START, laser=laser)
+    ticks(loop, START, START + 0.5)
+    assert not loop.scanning and loop.drain_scans() == []
+
+
+def test_a_laser_turned_on_scans_from_then_on():
+    loop = PlantLoop(Plant(AHEAD), START, laser=LaserConfig(enabled=False))
+    ticks(loop, START, START + 1.0)
+    loop.laser = LaserConfig(enabled=True, rate=10.0)
+    ticks(loop, START + 1.0, START + 1.5)
+    # The first at the first step after the change, then every 0.1 s from the change.
+    stamps = [round(s.t - START, 6) for s in loop.drain_scans()]
+    assert stamps == [1.01, 1.1, 1.2, 1.3, 1.4, 1.5]

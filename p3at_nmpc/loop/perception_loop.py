@@ -1,0 +1,110 @@
+"""
+The controller's perception: the obstacles it knows and the ones it finds in ``scan``.
+
+A controller's ``obstacles.*`` parameters are what it knows before it starts (possibly
+nothing); with ``obstacles.from_scan`` it also finds obstacles in the laser scan.
+:class:`PerceptionLoop` is that part of the control loop, the same object in the node and
+in the in-process simulation:
+
+- :meth:`PerceptionLoop.on_scan` takes one scan with the robot's pose when it was taken
+  (the control loop predicts its latest estimate to the scan's stamp), extracts circles
+  (:func:`~p3at_nmpc.perception.extraction.extract`) and tracks them
+  (:class:`~p3at_nmpc.perception.tracking.ObstacleTracker`); a scan that cannot be read is
+  refused and counted, never a crash;
+- :meth:`PerceptionLoop.obstacles` is what the controller avoids at a tick: the known
+  obstacles and the perceived ones, a perceived one that is a known one dropped
+  (:func:`~p3at_nmpc.perception.tracking.merge`), each where it is at the tick (moving ones
+  carry their velocity into (19)); with a limit (the NMPC's ``max_obstacles``), the nearest
+  ones, in a stable order so that the NMPC keeps its plan round them.
+
+Diagnostics: ``obstacles_tracked`` (confirmed tracks), ``obstacles_known``,
+``extraction_time_ms`` (the last scan's) and ``extraction_time_ms_max``, ``scans_used``,
+``scans_refused`` and, by kind, what the scans held that was not used
+(``scan.dropped.KIND``).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+import time
+from typing import Any, Sequence
+
+import numpy as np
+
+from ..obstacles import clearance, Obstacle
+from ..perception.config import PerceptionConfig
+from ..perception.extraction import extract, ScanRefused
+from ..perception.laser import Scan
+from ..perception.tracking import merge, ObstacleTracker
+
+__all__ = ['PerceptionLoop']
+
+
+class PerceptionLoop:
+    """Known and perceived obstacles (see the module text)."""
+
+    def __init__(self, config: PerceptionConfig, known: Sequence[Obstacle] = (),
+                 mount: Sequence[float] = (0.16, 0.0, 0.0), epsilon: float = 0.1) -> None:
+        """Find obstacles with ``config``, beside ``known``, from a laser at ``mount``."""
+        self.config = config
+        self.known: tuple[Obstacle, ...] = tuple(known)
+        self.mount = tuple(float(v) for v in mount)
+        self.tracker = ObstacleTracker(config, epsilon)
+        self.scans_used = 0
+        self.scans_refused = 0
+        self.refusal = ''
+        self.dropped: Counter = Counter()
+        self.extraction_time = 0.0
+        self.extraction_time_max = 0.0
+
+    def set_known(self, known: Sequence[Obstacle]) -> None:
+        """Take a new list of known obstacles (a runtime parameter change)."""
+        self.known = tuple(known)
+
+    def configure(self, config: PerceptionConfig) -> None:
+        """Take a runtime change of the perception parameters (the tracks are kept)."""
+        self.config = config
+        self.tracker.config = config
+
+    def on_scan(self, scan: Scan, pose: np.ndarray) -> str | None:
+        """Use a scan taken from ``pose`` at its time; return why it is refused (None: used)."""
+        if not self.config.from_scan:
+            return None
+        start = time.perf_counter()
+        try:
+            circles = extract(scan.ranges, scan.angle_min, scan.angle_increment,
+                              scan.range_min, scan.range_max, pose, self.mount, self.config,
+                              angle_max=scan.angle_max, counts=self.dropped)
+        except ScanRefused as err:
+            self.scans_refused += 1
+            self.refusal = str(err)
+            return self.refusal
+        self.tracker.update(circles, scan.t)
+        self.scans_used += 1
+        self.extraction_time = time.perf_counter() - start
+        self.extraction_time_max = max(self.extraction_time_max, self.extraction_time)
+        return None
+
+    def obstacles(self, now: float, position: np.ndarray | None = None,
+                  limit: int | None = None) -> tuple[Obstacle, ...]:
+        """Return what to avoid at ``now``: the nearest ``limit`` to ``position`` if given."""
+        perceived = self.tracker.obstacles(now) if self.config.from_scan else ()
+        found = merge(self.known, perceived, self.config.merge_margin)
+        if limit is None or len(found) <= limit or position is None:
+            return found
+        gaps = [float(clearance(np.asarray(position[:2], dtype=float), (o,))) for o in found]
+        nearest = sorted(np.argsort(gaps, kind='stable')[:limit])
+        return tuple(found[i] for i in nearest)
+
+    def values(self) -> dict[str, Any]:
+        """Return the diagnostic values of the module text."""
+        values: dict[str, Any] = {
+            'obstacles_tracked': self.tracker.count,
+            'obstacles_known': len(self.known),
+            'extraction_time_ms': round(self.extraction_time * 1e3, 4),
+            'extraction_time_ms_max': round(self.extraction_time_max * 1e3, 4),
+            'scans_used': self.scans_used,
+            'scans_refused': self.scans_refused,
+        }
+        values.update({f'scan.dropped.{k}': v for k, v in sorted(self.dropped.items())})
+        return values
