@@ -53,6 +53,8 @@ LATCHED_TOPICS = {'reference/path', 'world/markers'}
 RECORDER = '/p3at_recorder'
 STARTUP_TIMEOUT = 90.0
 WITNESS_DEPTH = 1000
+#: How long closing the witness may take before the run goes on without it [s].
+CLOSE_TIMEOUT = 10.0
 
 #: The paper's real-robot NMPC horizon, kept at every control rate (see the rate test).
 HORIZON = {'horizon_steps': 20, 'horizon_dt': 0.25}
@@ -172,6 +174,14 @@ class Witness:
         self._stop.set()
         self._thread.join(5.0)
         self._executor.shutdown()
+        # Destroying the node's built-in publishers once blocked for good inside Fast DDS
+        # (Publisher.destroy, seen at the end of a ten-robot run): give it a bounded time,
+        # in a thread of its own, so that a stuck destruction cannot hang the test run.
+        closer = threading.Thread(target=self._destroy, daemon=True)
+        closer.start()
+        closer.join(CLOSE_TIMEOUT)
+
+    def _destroy(self) -> None:
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
 
