@@ -16,6 +16,7 @@ import difflib
 import os
 import signal
 import sys
+import threading
 from typing import Any, Callable, Mapping
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -38,6 +39,8 @@ __all__ = ['ConfiguredNode', 'RosLog', 'level_byte', 'run_node', 'OK', 'WARN', '
 
 #: The longest a stop signal, or the death of the launcher, waits for the spin to see it [s].
 SPIN_PERIOD = 0.1
+#: How long a stopping node waits for rclpy to destroy it before it exits anyway [s].
+DESTROY_TIMEOUT = 3.0
 
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
@@ -345,6 +348,29 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> None
             except OSError as err:
                 print(f'error: {err}', file=sys.stderr)
                 status = 1
+        _destroy_within(node, DESTROY_TIMEOUT, status)
+    sys.exit(status)
+
+
+def _destroy_within(node: Node | None, timeout: float, status: int) -> None:
+    """
+    Destroy the node and shut rclpy down, or exit with ``status`` after ``timeout`` seconds.
+
+    Deleting a DDS writer blocked for good inside Fast DDS at the end of a run of 31
+    processes on two cores (a plant killed 13 s after SIGINT); everything the node owes
+    its peers and its files is done by then (``on_shutdown``), so a node whose destruction
+    hangs ends anyway, with the status it would have had, and says so.
+    """
+    def destroy() -> None:
+        if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-    sys.exit(status)
+
+    worker = threading.Thread(target=destroy, daemon=True)
+    worker.start()
+    worker.join(timeout)
+    if worker.is_alive():
+        print(f'warning: destroying the node took longer than {timeout:g} s (inside the DDS '
+              'implementation): exiting without waiting', file=sys.stderr, flush=True)
+        sys.stdout.flush()
+        os._exit(status)
