@@ -85,6 +85,9 @@ def codegen():
 
 
 @pytest.mark.timeout(400)
+# Ten robots, 31 processes on two cores: in one run of three a tolerance or a node's clean
+# stop failed on one scenario (docs/performance.md). One rerun; a second failure fails.
+@pytest.mark.flaky(reruns=1)
 @pytest.mark.parametrize('scenario', ['paper', 'figure_eight', 'off_origin'])
 def test_in_process_and_dds_agree_and_nothing_collides(tmp_path, codegen, scenario):
     robots = _robots(scenario)
