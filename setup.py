@@ -1,26 +1,10 @@
 """ament_python set-up of p3at_nmpc (console scripts land in lib/p3at_nmpc for ros2 run)."""
 
 from glob import glob
-import importlib.util
-import os
-import sys
 
 from setuptools import find_packages, setup
 
 PACKAGE = 'p3at_nmpc'
-
-
-def _roster():
-    """Load the package's roster from its file (stdlib only: nothing else is installed yet)."""
-    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), PACKAGE, 'app', 'roster.py')
-    spec = importlib.util.spec_from_file_location('p3at_nmpc_roster', path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
-
-
-ROSTER = _roster()
 
 setup(
     name=PACKAGE,
@@ -39,7 +23,15 @@ setup(
     description='NMPC tracking and MHE estimation for the Pioneer P3-AT (ROS 2 Jazzy).',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': [f'{e.executable} = {e.module}:main' for e in ROSTER.ROSTER] +
-                           ['{} = {}'.format(*ROSTER.CLI)],
+        # One per node of app/roster.py; test/lint/test_layout.py fails if the two differ.
+        'console_scripts': [
+            'plant_node = p3at_nmpc.ros.plant_node:main',
+            'ekf_node = p3at_nmpc.ros.ekf_node:main',
+            'mhe_node = p3at_nmpc.ros.mhe_node:main',
+            'nmpc_node = p3at_nmpc.ros.nmpc_node:main',
+            'dfl_node = p3at_nmpc.ros.dfl_node:main',
+            'recorder_node = p3at_nmpc.ros.recorder_node:main',
+            'p3at = p3at_nmpc.app.cli:main',
+        ],
     },
 )
