@@ -2,16 +2,16 @@
 The roster: every node of the package, its executable, role, configuration and core object.
 
 One entry per node, read everywhere that needs the list (``setup.py`` writes its console
-scripts out, for tools that read it as text, and test/lint/test_layout.py holds it to this):
-the process launcher and ``p3at launch`` (what to start, in which order to stop), the CLI's
+scripts out, for tools that read it as text; test/lint/test_layout.py holds it to this): the
+process launcher and ``p3at launch`` (what to start, in which order to stop), the CLI's
 ``--estimator`` / ``--controller`` choices, ``p3at sim`` and ``p3at compare`` (what to build
 in-process), the parameter tools (which node declares which parameter), the README's
 parameter tables and ``launch/p3at_nmpc.launch.py``.  A new estimator or controller is one
 entry here (and its core class and its node module).
 
-Only the standard library is imported at module level (``setup.py``'s check imports it
-before the package's dependencies exist).  Classes are named as ``'module:Class'`` and imported when
-used (:func:`load`).
+Only the standard library is imported at module level: the layout test's check of
+``setup.py`` imports it before the package's dependencies exist.  Classes are named as
+``'module:Class'`` and imported when used (:func:`load`).
 """
 
 from __future__ import annotations
