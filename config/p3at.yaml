@@ -93,7 +93,7 @@
     # +inf no return within range_max, -inf a return closer than range_min (the laser inside
     # an obstacle reads -inf on every ray). false: no scans (sensors.enabled false also
     # silences it).
-    sensors.scan.enabled: false
+    sensors.scan.enabled: true
     sensors.scan.rate: 10.0
     sensors.scan.angle_min: -1.5707963267948966
     sensors.scan.angle_max: 1.5707963267948966
@@ -209,7 +209,7 @@
     # empty): returns clustered (Borges & Aldon's adaptive breakpoints), circles fitted,
     # walls and the robot itself refused, tracks kept with a constant-velocity Kalman filter
     # (ros2 param describe gives each one's meaning). from_scan false: known obstacles only.
-    obstacles.from_scan: false
+    obstacles.from_scan: true
     obstacles.scan.max_range: 8.0
     obstacles.scan.range_sigma: 0.01
     obstacles.scan.breakpoint_lambda: 0.1745329252
@@ -281,7 +281,7 @@
     path.use_stamps: false
     path.file: ''
     # As for the NMPC.
-    obstacles.from_scan: false
+    obstacles.from_scan: true
     obstacles.scan.max_range: 8.0
     obstacles.scan.range_sigma: 0.01
     obstacles.scan.breakpoint_lambda: 0.1745329252

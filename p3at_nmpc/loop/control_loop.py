@@ -60,6 +60,7 @@ publication; negative: inside an obstacle).  The level is the worst that applies
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 import math
 import time
@@ -83,6 +84,10 @@ from ..perception.laser import Scan
 from ..trajectory import Standstill
 
 __all__ = ['ControlLoopConfig', 'ControlLoop', 'Tick', 'path_follower', 'perception_loop']
+
+
+#: Estimates kept for placing scans (:meth:`ControlLoop._pose_at`): 3.2 s of them at 10 Hz.
+ESTIMATES_KEPT = 32
 
 
 @dataclass(frozen=True)
@@ -214,6 +219,8 @@ class ControlLoop:
         self.history = CommandHistory(horizon=config.odom_timeout)
         self._pose: np.ndarray | None = None  # the latest estimate, at its stamp
         self._stamp = 0.0  # its stamp [s] (<= 0: none)
+        #: The stamped estimates of about the last second, oldest first (:meth:`_pose_at`).
+        self._estimates: deque[tuple[float, np.ndarray]] = deque(maxlen=ESTIMATES_KEPT)
         self._received: float | None = None
         self._last_tick: float | None = None
         self.at_tick: np.ndarray | None = None  # the pose the last step used
@@ -261,13 +268,30 @@ class ControlLoop:
         """
         if self.perception is None or self._pose is None:
             return
-        pose = self._pose
-        if self._stamp > 0.0 and scan.t > self._stamp:
-            pose = self.history.predict(pose, self._stamp, scan.t)
-        reason = self.perception.on_scan(scan, pose)
+        reason = self.perception.on_scan(scan, self._pose_at(scan.t))
         if reason is not None:
             self.log.warning(f'refused a scan ({self.perception.scans_refused} so far): '
                              f'{reason}', every=5.0)
+
+    def _pose_at(self, t: float) -> np.ndarray:
+        """
+        Return the robot's pose at ``t`` from the estimates received so far.
+
+        The last estimate stamped at or before ``t`` is carried to ``t`` under the commands
+        sent since: a scan that arrives after a newer estimate (the laser's and the
+        estimator's messages take their own ways) is placed where the robot was when it was
+        taken, not where it is now -- 5 cm and more of a perceived obstacle's place at the
+        paper's speeds.  A scan older than every kept estimate takes the oldest; unstamped
+        estimates are taken as they are.
+        """
+        if self._stamp <= 0.0:
+            return self._pose
+        stamp, pose = self._estimates[0]
+        for kept_stamp, kept in reversed(self._estimates):
+            if kept_stamp <= t:
+                stamp, pose = kept_stamp, kept
+                break
+        return self.history.predict(pose, stamp, t) if t > stamp else pose
 
     def on_path(self, poses: np.ndarray, frame: str, stamps: np.ndarray | None = None,
                 stamp: float | None = None) -> str | None:
@@ -314,6 +338,10 @@ class ControlLoop:
             return
         self._pose = pose
         self._stamp = float(stamp) if math.isfinite(stamp) else 0.0
+        if self._estimates and self._stamp < self._estimates[-1][0]:
+            self._estimates.clear()  # a stamp back in time: another clock, a restart
+        if self._stamp > 0.0:
+            self._estimates.append((self._stamp, pose))
         self._received = float(now)
         if not self.clock.started:
             self.clock.start(now)

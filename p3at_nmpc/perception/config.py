@@ -23,7 +23,7 @@ __all__ = ['PerceptionConfig']
 class PerceptionConfig:
     """Obstacle extraction from the laser scan and tracking of what it finds."""
 
-    from_scan: bool = param(False, 'find obstacles in the laser scan (sensors.scan.enabled on '
+    from_scan: bool = param(True, 'find obstacles in the laser scan (sensors.scan.enabled on '
                             'the plant) and avoid them beside the configured ones',
                             name='obstacles.from_scan')
     max_range: float = param(

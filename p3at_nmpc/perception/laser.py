@@ -62,8 +62,8 @@ class LaserConfig:
     8.191 m the largest range.
     """
 
-    enabled: bool = param(False, 'publish the laser scan (sensors.enabled false silences it '
-                          'too); off by default until perception is on by default',
+    enabled: bool = param(True, 'publish the laser scan (sensors.enabled false silences it '
+                          'too)',
                           name='sensors.scan.enabled')
     rate: float = param(
         10.0, 'scan rate [Hz]: the LMS200 at 0.5 deg scans 180 deg in 26.7 ms (37.5 Hz over '

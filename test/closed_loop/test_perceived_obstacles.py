@@ -15,7 +15,7 @@ import pytest
 
 DURATION = 40.0
 UNKNOWN = ['obstacles.x=[]', 'obstacles.y=[]', 'obstacles.radius=[]']
-#: The plant's laser on, the controller's perception on (both off by default).
+#: The plant's laser on, the controller's perception on (the defaults, said explicitly).
 SCANNING = ['sensors.scan.enabled=true', 'obstacles.from_scan=true']
 #: Perceived obstacles cost the NMPC at most this much path RMS over known ones [m].
 RMS_ALLOWANCE = 0.05

@@ -1,17 +1,22 @@
 """The controller's loop (loop/control_loop.py), driven step by step as a node drives it."""
 
 import dataclasses
+import math
 
 import numpy as np
 from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.control.dfl import DflConfig, DflController
 from p3at_nmpc.control.nmpc import NmpcConfig, NmpcController
 from p3at_nmpc.loop.control_loop import ControlLoop, ControlLoopConfig, path_follower
+from p3at_nmpc.loop.perception_loop import PerceptionLoop
 from p3at_nmpc.loop.simulation import Feedforward
 from p3at_nmpc.loop.status import ERROR, MemoryLog, OK, WARN
 from p3at_nmpc.obstacles import Obstacle
+from p3at_nmpc.perception.config import PerceptionConfig
+from p3at_nmpc.perception.laser import Scan
 from p3at_nmpc.trajectory import make_trajectory
 import pytest
+from support.ray_caster import ANGLE_MAX, cast, SCAN
 
 AWAY = {'obstacles_x': (10.0,), 'obstacles_y': (10.0,), 'obstacles_radius': (0.3,)}
 SHARED = SharedConfig(**AWAY)
@@ -137,6 +142,24 @@ def test_the_estimate_is_predicted_to_the_control_tick():
     driver.loop.on_estimate(driver.pose, driver.now - 0.08, driver.now)
     driver.loop.tick(driver.now + DT)
     np.testing.assert_array_equal(driver.loop.at_tick, driver.pose)
+
+
+def test_a_scan_older_than_the_newest_estimate_is_placed_where_the_robot_was():
+    # The robot turned a quarter turn between two estimates; a scan taken at the first one
+    # and arriving after the second must not be turned with it: the disc stays ahead.
+    perception = PerceptionLoop(PerceptionConfig(from_scan=True))
+    loop = ControlLoop(DflController.from_shared(DflConfig(), SHARED), ControlLoopConfig(),
+                       DT, MemoryLog(), perception=perception)
+    before, after = np.array([0.0, 0.0, 0.0]), np.array([0.0, 0.0, math.pi / 2])
+    rng = np.random.default_rng(3)
+    for k in range(8):
+        t = START + k * DT
+        loop.on_estimate(before, t, t)
+        loop.on_estimate(after, t + 0.05, t + 0.05)
+        loop.on_scan(Scan(t, cast(before, [(3.0, 0.0, 0.3)], rng=rng), angle_max=ANGLE_MAX,
+                          **SCAN))
+    (found,) = perception.obstacles(START + 7 * DT)
+    assert math.hypot(found.x - 3.0, found.y) < 0.05, found
 
 
 def test_a_loop_frozen_for_seconds_does_not_let_the_reference_run_away():
