@@ -135,16 +135,18 @@ def penetration(points: np.ndarray, obstacles: Sequence[Obstacle], inflated: boo
     return radii * (1.0 - np.sqrt(np.maximum(1.0 + c, 0.0)))
 
 
-def clearance(points: np.ndarray, obstacles: Sequence[Obstacle]) -> np.ndarray:
+def clearance(points: np.ndarray, obstacles: Sequence[Obstacle],
+              times: np.ndarray | None = None) -> np.ndarray:
     """
     Distance [m] from each point (..., 2) to the nearest obstacle surface (inf if none).
 
-    Negative inside an obstacle: a collision.
+    Negative inside an obstacle: a collision.  With ``times`` (one per point, [s] from when
+    the obstacles stand where they are listed) a moving obstacle is taken where it is then.
     """
     points = np.asarray(points, dtype=float)
     if not len(obstacles):
         return np.full(points.shape[:-1], np.inf)
-    return -penetration(points, obstacles, inflated=False).max(axis=-1)
+    return -penetration(points, obstacles, inflated=False, times=times).max(axis=-1)
 
 
 def same_obstacles(old: Sequence[Obstacle], new: Sequence[Obstacle],

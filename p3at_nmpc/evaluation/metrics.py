@@ -48,10 +48,23 @@ __all__ = ['World', 'Metrics', 'Summary', 'compute_metrics', 'path_distance', 's
 
 @dataclass(frozen=True)
 class World:
-    """What a run's figures draw and its metrics need: the obstacles and the landmarks."""
+    """
+    What a run's figures draw and its metrics need: the obstacles and the landmarks.
+
+    A moving obstacle is listed where it stands at time ``at`` [s] of the run's clock (a
+    sample's time there is ``run.start + run.t``) and moves on at its velocity.  ``perceived``
+    is what a controller found in its scans, ``(time, obstacles)`` as it changed, for the
+    figures to draw against the true obstacles (empty: nothing was perceived, or unknown).
+    """
 
     obstacles: tuple[Obstacle, ...] = ()
     landmarks: tuple[tuple[float, float], ...] = ()
+    at: float = 0.0
+    perceived: tuple[tuple[float, tuple[Obstacle, ...]], ...] = ()
+
+    def obstacles_at(self, t: float) -> tuple[Obstacle, ...]:
+        """Return the obstacles where they are at time ``t`` [s] of the run's clock."""
+        return tuple(o.moved(t - self.at) for o in self.obstacles)
 
     @classmethod
     def from_config(cls, shared: SharedConfig) -> 'World':
@@ -190,7 +203,8 @@ def compute_metrics(run: SimResult, world: World = World(), *, transient: float 
     tracking = run.tracking_error()
     tracked = after & np.isfinite(tracking)
     ref_xy = run.reference[:, :2]
-    free = tracked & (clearance(ref_xy, world.obstacles) > free_space_margin)
+    since = run.start + t - world.at  # where each moving obstacle is at each sample
+    free = tracked & (clearance(ref_xy, world.obstacles, since) > free_space_margin)
     loc = run.localisation_error()
     estimated = after & np.all(np.isfinite(loc), axis=1)
     nees = _nees(loc[estimated], run.P[estimated])

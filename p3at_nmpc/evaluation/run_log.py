@@ -108,8 +108,13 @@ class RunLog:
         self.plant_minima = _Stream()  # the plant's running minimum clearance [m]
         self.collisions: int | None = None
 
-    def samples(self, obstacles: Sequence[Obstacle] = ()) -> SimResult:
-        """Turn the streams into one row per sample (module text); obstacles: for clearance."""
+    def samples(self, obstacles: Sequence[Obstacle] = (), at: float = 0.0) -> SimResult:
+        """
+        Turn the streams into one row per sample (module text); obstacles: for clearance.
+
+        Moving obstacles stand where they are listed at time ``at`` [s] of the streams, and
+        where their velocity takes them at every other sample.
+        """
         stamps, poses = self.truth.ordered()
         n = len(stamps)
         if not n:
@@ -143,7 +148,7 @@ class RunLog:
         for k, value in zip(_sample_of(times, stamps, ends), values):
             if k >= 0:
                 update_time[k] = value
-        gaps = self._clearance(x_true, stamps, ends, obstacles)
+        gaps = self._clearance(x_true, stamps, ends, obstacles, at)
         inside = gaps < 0.0
         collisions = (self.collisions if self.collisions is not None else
                       int(np.count_nonzero(inside[1:] & ~inside[:-1])))
@@ -157,12 +162,12 @@ class RunLog:
             start=float(stamps[run][0]))
 
     def _clearance(self, x_true: np.ndarray, stamps: np.ndarray, ends: np.ndarray,
-                   obstacles: Sequence[Obstacle]) -> np.ndarray:
+                   obstacles: Sequence[Obstacle], at: float) -> np.ndarray:
         """Return each sample's least clearance: recorded, or sharpened from the poses."""
         times, values = self.clearances.ordered()
         if len(times) == len(stamps):
             return np.asarray(values, dtype=float)
-        gaps = np.asarray(clearance(x_true[:, :2], tuple(obstacles)), dtype=float)
+        gaps = np.asarray(clearance(x_true[:, :2], tuple(obstacles), stamps - at), dtype=float)
         times, values = self.plant_minima.ordered()
         lowest, first = math.inf, 0
         for k, reported in zip(_sample_of(times, stamps, ends), values):

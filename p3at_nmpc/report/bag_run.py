@@ -17,8 +17,11 @@ Topics (docs/design.md section 4, relative to ``namespace`` except ``/diagnostic
   (``solve_time_ms``: a controller; ``update_time_ms``: an estimator; ``min_clearance_m``:
   the plant's running minimum over every integration step), so that any controller or
   estimator node is understood;
-- ``world/markers``: obstacles (namespace ``obstacles``, CYLINDER, scale.x = diameter) and
-  landmarks (namespace ``landmarks``) as they stand at the end of the bag.
+- ``world/markers``: obstacles (namespace ``obstacles``, CYLINDER, scale.x = diameter; a
+  moving one's velocity from its arrow in ``obstacles/velocity``) and landmarks (namespace
+  ``landmarks``) as they stand at the end of the bag, moving ones placed at every sample's
+  time from there;
+- ``obstacles/detected``: what the controller avoided (known and perceived), as it changed.
 
 A message's time is its header stamp, or, for a message without one (Twist) or with a zero
 stamp, its log time mapped onto the stamp clock by interpolating the ground truth's (log
@@ -28,10 +31,10 @@ time, stamp) pairs, so that a simulated clock faster than the recorder's is foll
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 import os
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -50,6 +53,7 @@ TOPICS = {
     'command': 'cmd_vel',
     'reference': 'reference/current',
     'markers': 'world/markers',
+    'perceived': 'obstacles/detected',
     'diagnostics': '/diagnostics',
 }
 
@@ -127,8 +131,8 @@ def _number(values: dict[str, str], key: str) -> float:
         return math.nan
 
 
-def _world(times: np.ndarray, arrays: list[Any], epsilon: float) -> World:
-    """Return the obstacles and landmarks that the marker arrays leave at the end."""
+def _shown(arrays: list[Any]) -> Iterator[dict[tuple[str, int], Any]]:
+    """Yield the markers that stand after each array (DELETEALL, DELETE and ADD applied)."""
     markers: dict[tuple[str, int], Any] = {}
     for array in arrays:
         for m in array.markers:
@@ -138,12 +142,45 @@ def _world(times: np.ndarray, arrays: list[Any], epsilon: float) -> World:
                 markers.pop((m.ns, m.id), None)
             else:
                 markers[(m.ns, m.id)] = m
-    ordered = [markers[key] for key in sorted(markers)]
-    obstacles = tuple(Obstacle(m.pose.position.x, m.pose.position.y, 0.5 * m.scale.x, epsilon)
-                      for m in ordered if m.ns == 'obstacles' and m.type == _CYLINDER)
-    landmarks = tuple((m.pose.position.x, m.pose.position.y) for m in ordered
-                      if m.ns == 'landmarks')
-    return World(obstacles, landmarks)
+        yield markers
+
+
+def _obstacles(markers: dict[tuple[str, int], Any], ns: str, epsilon: float
+               ) -> tuple[Obstacle, ...]:
+    """Return the cylinders of ``ns``, each with the velocity its ``ns/velocity`` arrow shows."""
+    found = []
+    for key in sorted(markers):
+        m = markers[key]
+        if m.ns != ns or m.type != _CYLINDER:
+            continue
+        arrow = markers.get((f'{ns}/velocity', m.id))
+        vx = vy = 0.0
+        if arrow is not None and len(arrow.points) == 2:  # one second's travel
+            vx, vy = arrow.points[1].x - arrow.points[0].x, arrow.points[1].y - arrow.points[0].y
+        found.append(Obstacle(m.pose.position.x, m.pose.position.y, 0.5 * m.scale.x, epsilon,
+                              vx, vy))
+    return tuple(found)
+
+
+def _world(times: np.ndarray, arrays: list[Any], epsilon: float) -> World:
+    """
+    Return the obstacles and landmarks that the marker arrays (at ``times`` [s]) leave at the end.
+
+    The obstacles stand where the last array put them at its time: moving ones move on
+    from there (and stood back along their velocity before it).
+    """
+    markers = next(reversed(list(_shown(arrays))), {})  # every item is the one dict
+    landmarks = tuple((m.pose.position.x, m.pose.position.y)
+                      for key, m in sorted(markers.items()) if m.ns == 'landmarks')
+    return World(_obstacles(markers, 'obstacles', epsilon), landmarks,
+                 at=float(times[-1]) if len(times) else 0.0)
+
+
+def _perceived(times: np.ndarray, arrays: list[Any], epsilon: float
+               ) -> tuple[tuple[float, tuple[Obstacle, ...]], ...]:
+    """Return what the controller avoided after each of its ``obstacles/detected`` arrays."""
+    return tuple((float(t), _obstacles(markers, 'obstacles/detected', epsilon))
+                 for t, markers in zip(times, _shown(arrays)))
 
 
 def read_run(bag_dir: str | os.PathLike[str], namespace: str = '',
@@ -166,7 +203,8 @@ def read_run(bag_dir: str | os.PathLike[str], namespace: str = '',
     clock = _Clock(log, stamps)
     stamps, truth_msgs = _timed(truth, clock)
     timed = {key: _timed(messages.get(names[key], []), clock)
-             for key in ('estimate', 'command', 'reference', 'diagnostics', 'markers')}
+             for key in ('estimate', 'command', 'reference', 'diagnostics', 'markers',
+                         'perceived')}
 
     epoch = int(stamps[0])
 
@@ -187,7 +225,10 @@ def read_run(bag_dir: str | os.PathLike[str], namespace: str = '',
     times, msgs = timed['reference']
     for t, m in zip(seconds(times), msgs):
         log.references.add(t, _pose(m) + [m.twist.twist.linear.x, m.twist.twist.angular.z])
-    world = _world(*timed['markers'], epsilon)
+    times, arrays = timed['markers']
+    world = _world(seconds(times), arrays, epsilon)
+    times, arrays = timed['perceived']
+    world = replace(world, perceived=_perceived(seconds(times), arrays, epsilon))
     reported: dict[str, dict[str, str]] = {}
     times, msgs = timed['diagnostics']
     prefix = _topic(namespace, '').rstrip('/')
@@ -209,4 +250,4 @@ def read_run(bag_dir: str | os.PathLike[str], namespace: str = '',
     plant = [v for v in reported.values() if 'collisions' in v]
     if plant:
         log.collisions = int(_number(plant[-1], 'collisions'))
-    return BagRun(log.samples(world.obstacles), world, reported, counts)
+    return BagRun(log.samples(world.obstacles, world.at), world, reported, counts)

@@ -1,8 +1,10 @@
 """
 The figures of a run in the paper's spirit, and :func:`write_report`.
 
-- trajectory against the reference with the obstacles (r_o filled, r_o (1 + eps) dashed) and
-  the landmarks (Fig. 3); for a comparison, one such panel per case;
+- trajectory against the reference with the obstacles (r_o filled, r_o (1 + eps) dashed; a
+  moving one at the start and the end, its track dotted), what the controller avoided (known
+  and perceived, read from the bag) and the landmarks (Fig. 3); for a comparison, one such
+  panel per case;
 - the controls v and w over time beside the reference's (Fig. 4);
 - the localisation errors in x, y and theta with their 3-sigma bands (Fig. 5);
 - the compute time per step on a log scale with the sample period as a line (Fig. 7).
@@ -51,11 +53,7 @@ def plot_trajectory(ax: Axes, run: SimResult, world: World, title: str = '',
         ax.plot(run.x_hat[:, 0], run.x_hat[:, 1], ':', color='C1', lw=1.0, label='estimate')
     ax.plot(run.x_true[:, 0], run.x_true[:, 1], color='C0', lw=1.2, label='true')
     ax.plot(*run.x_true[0, :2], 'o', color='C0', ms=5, label='start')
-    for i, o in enumerate(world.obstacles):
-        ax.add_patch(Circle((o.x, o.y), o.radius, color='C3', alpha=0.5,
-                            label='obstacle $r_o$' if i == 0 else None))
-        ax.add_patch(Circle((o.x, o.y), o.inflated_radius, fill=False, ls='--', color='C3',
-                            label=r'$r_o (1 + \epsilon)$' if i == 0 else None))
+    _plot_obstacles(ax, run, world)
     if world.landmarks:
         ax.plot(*np.array(world.landmarks).T, '^', color='C2', ms=7, label='landmarks')
     ax.set_aspect('equal', adjustable='box')
@@ -66,6 +64,34 @@ def plot_trajectory(ax: Axes, run: SimResult, world: World, title: str = '',
         ax.set_title(title)
     if legend:
         ax.legend(loc='upper left', bbox_to_anchor=(1.02, 1.0), fontsize='small')
+
+
+def _plot_obstacles(ax: Axes, run: SimResult, world: World) -> None:
+    """
+    Draw the true obstacles and, if known, what the controller perceived and avoided.
+
+    A moving obstacle is drawn where it was at the run's start (faint) and end, its track
+    dotted between; the perceived ones are the centres of every obstacle the controller
+    avoided as its list changed (crosses) and its last list's circles (dash-dotted).
+    """
+    span = (run.start, run.start + float(run.t[-1])) if len(run.t) else (world.at, world.at)
+    for i, (first, last) in enumerate(zip(world.obstacles_at(span[0]),
+                                          world.obstacles_at(span[1]))):
+        if last.moving:
+            ax.add_patch(Circle((first.x, first.y), first.radius, color='C3', alpha=0.15))
+            ax.plot([first.x, last.x], [first.y, last.y], ':', color='C3', lw=1.0,
+                    label='obstacle track' if i == 0 else None)
+        ax.add_patch(Circle((last.x, last.y), last.radius, color='C3', alpha=0.5,
+                            label='obstacle $r_o$' if i == 0 else None))
+        ax.add_patch(Circle((last.x, last.y), last.inflated_radius, fill=False, ls='--',
+                            color='C3', label=r'$r_o (1 + \epsilon)$' if i == 0 else None))
+    if not world.perceived:
+        return
+    centres = np.array([(o.x, o.y) for _, seen in world.perceived for o in seen]).reshape(-1, 2)
+    ax.plot(centres[:, 0], centres[:, 1], 'x', color='C4', ms=3, alpha=0.5,
+            label='avoided (known and perceived)')
+    for o in world.perceived[-1][1]:
+        ax.add_patch(Circle((o.x, o.y), o.radius, fill=False, ls='-.', color='C4'))
 
 
 def trajectory_figure(run: SimResult, world: World, title: str = '') -> Figure:

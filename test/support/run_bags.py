@@ -91,14 +91,16 @@ def odometry(ns: int, x: np.ndarray, cov: np.ndarray | None = None, v: float = 0
                                                          covariance=np.zeros(36)))
 
 
-def marker(ns: str, i: int, kind: int, x: float, y: float, size: float, action: int = 0):
-    """Return a visualization_msgs/Marker."""
+def marker(ns: str, i: int, kind: int, x: float, y: float, size: float, action: int = 0,
+           points: tuple = ()):
+    """Return a visualization_msgs/Marker (``points``: (x, y) pairs, as an arrow's ends)."""
     return T['visualization_msgs/msg/Marker'](
         header=header(T0), ns=ns, id=i, type=kind, action=action, pose=pose(x, y, 0.0),
         scale=vector(size, size, 0.5),
         color=T['std_msgs/msg/ColorRGBA'](r=1.0, g=0.0, b=0.0, a=1.0),
         lifetime=T['builtin_interfaces/msg/Duration'](sec=0, nanosec=0), frame_locked=False,
-        points=[], colors=[], texture_resource='',
+        points=[T['geometry_msgs/msg/Point'](x=x, y=y, z=0.5) for x, y in points],
+        colors=[], texture_resource='',
         texture=T['sensor_msgs/msg/CompressedImage'](header=header(0), format='',
                                                      data=np.zeros(0, np.uint8)),
         uv_coordinates=[], text='', mesh_resource='',
@@ -115,11 +117,22 @@ def status(name: str, fqn: str, values: dict[str, float | str]):
                 for k, v in values.items()])
 
 
+def obstacle_markers(obstacles, ns: str = 'obstacles') -> list:
+    """Return a DELETEALL and the cylinders of ``obstacles``, arrows for the moving ones."""
+    markers = [marker('', 0, 0, 0.0, 0.0, 1.0, action=3)]
+    for i, o in enumerate(obstacles):
+        markers.append(marker(ns, i, 3, o.x, o.y, 2.0 * o.radius))
+        if o.moving:
+            markers.append(marker(f'{ns}/velocity', i, 0, 0.0, 0.0, 0.05,
+                                  points=((o.x, o.y), (o.x + o.vx, o.y + o.vy))))
+    return markers
+
+
 def write_bag(path, run: SimResult, world: World = WORLD, namespace: str = '',
               stamped: bool = False, every: int = 1, reference_from: int = 0,
               others: bool = False, dip: tuple[int, float] | None = None,
               reference_phase: float = 0.0, later_markers: tuple = (),
-              clock_rate: float = 1.0) -> None:
+              clock_rate: float = 1.0, detected: tuple = ()) -> None:
     """
     Record ``run`` as the nodes publish it.
 
@@ -129,7 +142,8 @@ def write_bag(path, run: SimResult, world: World = WORLD, namespace: str = '',
     ``reference_phase``: the controller's timer runs this many seconds after each sample (the
     reference it publishes is the synthetic run's circle at that time); ``later_markers``:
     a second marker array, sent after the last sample; ``clock_rate``: simulated seconds per
-    second of the recorder's clock (the log times).
+    second of the recorder's clock (the log times); ``detected``: ``(k, obstacles)``, what
+    the controller avoids from sample k on, on ``obstacles/detected``.
     """
     prefix = f'/{namespace}' if namespace else ''
     cmd_type = 'geometry_msgs/msg/TwistStamped' if stamped else 'geometry_msgs/msg/Twist'
@@ -138,11 +152,10 @@ def write_bag(path, run: SimResult, world: World = WORLD, namespace: str = '',
              f'{prefix}/reference/current': 'nav_msgs/msg/Odometry',
              f'{prefix}/cmd_vel': cmd_type,
              f'{prefix}/world/markers': 'visualization_msgs/msg/MarkerArray',
+             f'{prefix}/obstacles/detected': 'visualization_msgs/msg/MarkerArray',
              '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray'}
     records = []  # (log time, topic, message)
-    markers = [marker('', 0, 0, 0.0, 0.0, 1.0, action=3)]
-    markers += [marker('obstacles', i, 3, o.x, o.y, 2.0 * o.radius)
-                for i, o in enumerate(world.obstacles)]
+    markers = obstacle_markers(world.obstacles)
     markers += [marker('landmarks', i, 1, x, y, 0.2) for i, (x, y) in enumerate(world.landmarks)]
     records.append((T0, f'{prefix}/world/markers',
                     T['visualization_msgs/msg/MarkerArray'](markers=markers)))
@@ -183,6 +196,10 @@ def write_bag(path, run: SimResult, world: World = WORLD, namespace: str = '',
                                    {'solve_time_ms': 99.0, 'status': 'other'}))
         records.append((ns + 6 * MS, '/diagnostics', T['diagnostic_msgs/msg/DiagnosticArray'](
             header=header(ns + 5 * MS, ''), status=statuses)))
+    for k, obstacles in detected:
+        records.append((T0 + int(round(run.t[k] * 1e9)) + 7 * MS, f'{prefix}/obstacles/detected',
+                        T['visualization_msgs/msg/MarkerArray'](
+                            markers=obstacle_markers(obstacles, 'obstacles/detected'))))
     if later_markers:
         records.append((T0 + int(round(run.t[-1] * 1e9)) + 9 * MS, f'{prefix}/world/markers',
                         T['visualization_msgs/msg/MarkerArray'](markers=list(later_markers))))

@@ -116,3 +116,11 @@ def test_obstacles_from_config_uses_per_obstacle_or_default_back_off():
 def test_obstacles_from_config_with_empty_lists_is_none():
     shared = SharedConfig(obstacles_x=(), obstacles_y=(), obstacles_radius=())
     assert obstacles_from_config(shared) == ()
+
+
+def test_clearance_over_time_takes_a_moving_obstacle_where_it_is_then():
+    walker = Obstacle(0.0, 2.0, 0.5, vx=0.0, vy=-1.0)
+    points = np.zeros((3, 2))
+    np.testing.assert_allclose(clearance(points, (walker,), np.array([0.0, 1.0, 2.0])),
+                               [1.5, 0.5, -0.5])
+    np.testing.assert_allclose(clearance(points, (walker,)), 1.5)  # no times: as listed

@@ -7,11 +7,12 @@ publish, so that neither our writer nor our reader's author decides what a bag h
 
 import numpy as np
 from p3at_nmpc.bag.reader import BagReadError
-from p3at_nmpc.evaluation.metrics import compute_metrics
-from p3at_nmpc.obstacles import Obstacle
+from p3at_nmpc.evaluation.metrics import compute_metrics, World
+from p3at_nmpc.obstacles import clearance, Obstacle
 from p3at_nmpc.report.bag_run import read_run, TOPICS
 import pytest
-from support.run_bags import assert_same_run, marker, synthetic_run, WORLD, write_bag
+from support.run_bags import (assert_same_run, marker, obstacle_markers, synthetic_run, WORLD,
+                              write_bag)
 
 
 def test_bag_rebuilds_the_run_exactly(tmp_path):
@@ -19,7 +20,9 @@ def test_bag_rebuilds_the_run_exactly(tmp_path):
     write_bag(tmp_path / 'bag', run)
     recorded = read_run(tmp_path / 'bag', epsilon=0.2)  # the markers carry no epsilon
     assert_same_run(recorded.run, run)
-    assert recorded.world == WORLD
+    assert (recorded.world.obstacles, recorded.world.landmarks) == (WORLD.obstacles,
+                                                                    WORLD.landmarks)
+    assert recorded.world.perceived == ()
     assert recorded.reported['p3at_plant']['collisions'] == '0'
     assert recorded.counts['/ground_truth/odom'] == len(run.t)
     assert set(recorded.counts) == {'/' + name.lstrip('/') for name in TOPICS.values()}
@@ -83,6 +86,33 @@ def test_the_world_is_what_the_markers_leave_at_the_end(tmp_path):
     world = read_run(tmp_path / 'bag', epsilon=0.3).world
     assert world.obstacles == (Obstacle(1.0, -1.0, 0.4, 0.3),)
     assert world.landmarks == WORLD.landmarks + ((2.0, 3.0),)
+
+
+def test_a_moving_obstacle_is_where_it_was_at_every_sample_not_where_it_ended(tmp_path):
+    # A disc walks at 0.3 m/s across the circle; the bag's last markers show it at the end.
+    mover = Obstacle(0.0, -3.0, 0.3, 0.2, vx=0.0, vy=0.3)
+    run = synthetic_run()
+    run.clearance = clearance(run.x_true[:, :2], (mover,), run.t)
+    end = run.t[-1] + 0.008  # the last markers' time on the stamp clock (logged 9 ms after)
+    write_bag(tmp_path / 'bag', run, World((mover,), WORLD.landmarks),
+              later_markers=obstacle_markers((mover.moved(end),)))
+    recorded = read_run(tmp_path / 'bag', epsilon=0.2)
+    (seen,) = recorded.world.obstacles
+    assert (seen.vx, seen.vy) == pytest.approx((0.0, 0.3)) and recorded.world.at > 19.0
+    assert recorded.world.obstacles_at(0.0)[0].y == pytest.approx(-3.0, abs=1e-3)
+    np.testing.assert_allclose(recorded.run.clearance, run.clearance, atol=1e-3)
+    metrics = compute_metrics(recorded.run, recorded.world)
+    assert metrics.min_clearance_m == pytest.approx(run.clearance.min(), abs=1e-3)
+
+
+def test_what_the_controller_avoided_is_read_as_it_changed(tmp_path):
+    run = synthetic_run(n=50)
+    first = (Obstacle(-2.5, 0.1, 0.28, 0.2),)
+    second = first + (Obstacle(1.0, 2.5, 0.2, 0.2, vx=-0.5),)
+    write_bag(tmp_path / 'bag', run, detected=((10, first), (30, second)))
+    perceived = read_run(tmp_path / 'bag', epsilon=0.2).world.perceived
+    assert [round(t, 1) for t, _ in perceived] == [1.0, 3.0]
+    assert perceived[0][1] == first and perceived[1][1] == second
 
 
 def test_the_plant_s_collision_count_wins_over_the_samples(tmp_path):

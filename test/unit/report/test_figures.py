@@ -12,6 +12,7 @@ from matplotlib.patches import Circle
 import numpy as np
 from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.evaluation.metrics import ALL_COLUMNS, compute_metrics, World
+from p3at_nmpc.obstacles import Obstacle
 from p3at_nmpc.report.figures import (comparison_figure, compute_time_figure, controls_figure,
                                       FIGURES, localisation_figure, trajectory_figure,
                                       write_json, write_report)
@@ -60,6 +61,19 @@ def test_the_trajectory_draws_the_paths_the_obstacles_inflated_and_the_landmarks
         (obstacle.radius, True), (obstacle.radius * (1 + obstacle.epsilon), False)]
     assert all(c.center == (obstacle.x, obstacle.y) for c in circles)
     assert ax.get_title() == 'title'
+
+
+def test_a_moving_obstacle_is_drawn_at_start_and_end_and_the_perceived_ones_beside():
+    run = synthetic_run(n=50)  # 4.9 s
+    mover = Obstacle(0.0, -3.0, 0.3, 0.2, vx=0.0, vy=0.5)
+    seen = ((1.0, (Obstacle(0.05, -2.5, 0.25),)), (3.0, (Obstacle(0.02, -1.5, 0.28),)))
+    ax = trajectory_figure(run, World((mover,), perceived=seen), '').axes[0]
+    (track,) = [line for line in ax.get_lines() if line.get_label() == 'obstacle track']
+    np.testing.assert_allclose(track.get_xydata(), [[0.0, -3.0], [0.0, -3.0 + 0.5 * 4.9]])
+    np.testing.assert_allclose(_line(ax, 'avoided (known and perceived)').get_xydata(),
+                               [[0.05, -2.5], [0.02, -1.5]])
+    dash_dotted = [p for p in ax.patches if isinstance(p, Circle) and p.get_linestyle() == '-.']
+    assert [(c.center, c.get_radius()) for c in dash_dotted] == [((0.02, -1.5), 0.28)]
 
 
 def test_a_run_without_estimates_draws_no_estimate():
