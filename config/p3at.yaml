@@ -221,6 +221,7 @@
     obstacles.scan.gate: 0.5
     obstacles.scan.min_hits: 3
     obstacles.scan.timeout: 1.0
+    obstacles.scan.memory: 5.0
     obstacles.scan.accel_sigma: 1.0
     obstacles.scan.centre_sigma: 0.03
     obstacles.scan.initial_speed_sigma: 1.0
@@ -293,6 +294,7 @@
     obstacles.scan.gate: 0.5
     obstacles.scan.min_hits: 3
     obstacles.scan.timeout: 1.0
+    obstacles.scan.memory: 5.0
     obstacles.scan.accel_sigma: 1.0
     obstacles.scan.centre_sigma: 0.03
     obstacles.scan.initial_speed_sigma: 1.0

@@ -31,10 +31,13 @@ from ..config import SharedConfig
 from ..control.nmpc import NmpcConfig, NmpcController
 from ..evaluation.timing import timing_stats
 from ..interfaces import ControlInfo
+from ..loop.perception_loop import PerceptionLoop
 from ..loop.simulation import Simulation
+from ..perception.config import PerceptionConfig
+from ..perception.laser import LaserConfig
 from ..trajectory import make_trajectory
 
-__all__ = ['run', 'paper_problem', 'SETUPS']
+__all__ = ['run', 'paper_problem', 'SETUPS', 'PERCEIVED']
 
 #: ipopt as it comes: no multiplier warm start, the default barrier start.
 IPOPT_DEFAULTS = {'ipopt.warm_start_init_point': 'no', 'ipopt.mu_init': 0.1}
@@ -49,6 +52,8 @@ SETUPS = {
                                          IPOPT_DEFAULTS),
     'fatrop converged': ({'max_obstacles': 1, 'solver': 'fatrop'}, None),
 }
+#: The RTI that knows no obstacle and avoids the one the plant's laser shows it.
+PERCEIVED = 'rti codegen, perceived (4 slots)'
 
 #: Samples before this time [s] are the transient from the initial offset.
 TRANSIENT = 10.0
@@ -63,14 +68,24 @@ def paper_problem() -> tuple[SharedConfig, NmpcConfig]:
     return shared, config
 
 
-def _measure(shared: SharedConfig, controller, steps: int) -> dict[str, float]:
-    """Warm up, then run the closed loop; timing figures and the tracking RMS."""
+def _measure(shared: SharedConfig, controller, steps: int,
+             perception: PerceptionLoop | None = None) -> dict[str, float]:
+    """
+    Warm up, then run the closed loop; timing figures and the tracking RMS.
+
+    With ``perception`` the plant's laser scans the world and the controller avoids what
+    the scans show; a step is then the NMPC's step plus the extraction and tracking of the
+    scans that arrived since the previous one.
+    """
     controller.compute(np.array(shared.initial_pose), 0.0)
     controller.reset()
     gc.collect()
     gc.disable()
+    laser = LaserConfig() if perception is not None else None
+    simulation = Simulation(shared, controller, duration=steps * shared.dt, laser=laser,
+                            perception=perception)
     try:
-        result = Simulation(shared, controller, duration=steps * shared.dt).run()
+        result = simulation.run()
     finally:
         gc.enable()
     figures = timing_stats(result.solve_time)
@@ -78,6 +93,23 @@ def _measure(shared: SharedConfig, controller, steps: int) -> dict[str, float]:
     figures['rms_m'] = float(np.sqrt(np.mean(error ** 2)))
     figures['collisions'] = result.collisions
     figures['failed_steps'] = int(sum(s != 'ok' for s in result.status))
+    if perception is not None:
+        used = max(perception.scans_used, 1)
+        figures['extraction_mean_ms'] = 1e3 * perception.extraction_time_total / used
+        figures['extraction_max_ms'] = 1e3 * perception.extraction_time_max
+        figures['min_clearance_m'] = float(np.min(result.clearance))
+    return figures
+
+
+def _perceived(shared: SharedConfig, base: NmpcConfig, steps: int) -> dict[str, float]:
+    """Measure the RTI with four slots knowing no obstacle: it finds the paper's in the scans."""
+    config = NmpcConfig(**{**base.__dict__, 'max_obstacles': 4})
+    controller = NmpcController.from_shared(config, shared)
+    perception = PerceptionLoop(PerceptionConfig(from_scan=True), (), shared.laser_mount,
+                                shared.obstacle_epsilon)
+    figures = _measure(shared, controller, steps, perception)
+    extraction_per_step = figures['extraction_mean_ms'] * LaserConfig().rate * shared.dt
+    figures['step_with_extraction_mean_ms'] = figures['mean_ms'] + extraction_per_step
     return figures
 
 
@@ -93,6 +125,7 @@ def run(quick: bool = False) -> dict[str, dict[str, float]]:
                 controller.backend != 'codegen':
             name = name.replace('codegen', 'vm (no compiler)')
         results[name] = _measure(shared, controller, steps)
+    results[PERCEIVED] = _perceived(shared, base, steps)
     dompc = _dompc_controller(shared, base)
     if dompc is not None:
         results['do-mpc default (collocation, ipopt)'] = _measure(shared, dompc, steps)

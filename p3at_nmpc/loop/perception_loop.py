@@ -7,9 +7,11 @@ nothing); with ``obstacles.from_scan`` it also finds obstacles in the laser scan
 in the in-process simulation:
 
 - :meth:`PerceptionLoop.on_scan` takes one scan with the robot's pose when it was taken
-  (the control loop predicts its latest estimate to the scan's stamp), extracts circles
+  (the control loop carries its estimate of that time to the scan's stamp), extracts circles
   (:func:`~p3at_nmpc.perception.extraction.extract`) and tracks them
-  (:class:`~p3at_nmpc.perception.tracking.ObstacleTracker`); a scan that cannot be read is
+  (:class:`~p3at_nmpc.perception.tracking.ObstacleTracker`), telling the tracker which of its
+  obstacles the scan could show (:func:`~p3at_nmpc.perception.visibility.in_view`: one the
+  robot is passing, out of the laser's view, is remembered); a scan that cannot be read is
   refused and counted, never a crash;
 - :meth:`PerceptionLoop.obstacles` is what the controller avoids at a tick: the known
   obstacles and the perceived ones, a perceived one that is a known one dropped
@@ -34,8 +36,9 @@ import numpy as np
 from ..obstacles import clearance, Obstacle
 from ..perception.config import PerceptionConfig
 from ..perception.extraction import extract, ScanRefused
-from ..perception.laser import Scan
+from ..perception.laser import laser_pose, Scan
 from ..perception.tracking import merge, ObstacleTracker
+from ..perception.visibility import in_view
 
 __all__ = ['PerceptionLoop']
 
@@ -56,6 +59,7 @@ class PerceptionLoop:
         self.dropped: Counter = Counter()
         self.extraction_time = 0.0
         self.extraction_time_max = 0.0
+        self.extraction_time_total = 0.0  # over the scans used [s]
 
     def set_known(self, known: Sequence[Obstacle]) -> None:
         """Take a new list of known obstacles (a runtime parameter change)."""
@@ -79,10 +83,18 @@ class PerceptionLoop:
             self.scans_refused += 1
             self.refusal = str(err)
             return self.refusal
-        self.tracker.update(circles, scan.t)
+        laser = laser_pose(pose, self.mount)
+        cfg = self.config
+        tolerance = 3.0 * (cfg.range_sigma + cfg.centre_sigma)  # the disc's own near side
+
+        def seen(centre: np.ndarray, radius: float) -> bool:
+            return in_view(scan, laser, centre, radius, cfg.max_range, tolerance)
+
+        self.tracker.update(circles, scan.t, seen)
         self.scans_used += 1
         self.extraction_time = time.perf_counter() - start
         self.extraction_time_max = max(self.extraction_time_max, self.extraction_time)
+        self.extraction_time_total += self.extraction_time
         return None
 
     def obstacles(self, now: float, position: np.ndarray | None = None,

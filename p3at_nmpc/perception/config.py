@@ -61,8 +61,14 @@ class PerceptionConfig:
         lo=0.0, lo_open=True, hi=10.0)
     min_hits: int = param(3, 'a track is reported once it has this many detections (3: 0.3 s '
                           'at 10 Hz)', name='obstacles.scan.min_hits', lo=1, hi=1000)
-    timeout: float = param(1.0, 'a track without a detection for this long is dropped [s]',
-                           name='obstacles.scan.timeout', lo=0.0, lo_open=True, hi=60.0)
+    timeout: float = param(1.0, 'a track the laser looks at without finding it for this long '
+                           'is dropped [s]', name='obstacles.scan.timeout', lo=0.0,
+                           lo_open=True, hi=60.0)
+    memory: float = param(
+        5.0, "a standing obstacle out of the laser's view (beside or behind the robot that "
+        'passed it, beyond the range used, hidden behind another) is remembered this long '
+        'after it was last seen [s]; a moving one, timeout', name='obstacles.scan.memory',
+        lo=0.0, hi=600.0)
     accel_sigma: float = param(
         1.0, 'process noise of the constant-velocity filter: white acceleration, standard '
         'deviation [m/s^2] (a walking person)', name='obstacles.scan.accel_sigma', lo=0.0,

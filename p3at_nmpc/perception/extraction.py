@@ -108,6 +108,7 @@ class Returns:
     too_close: int = 0
     no_return: int = 0
     far: int = 0
+    rays: int = 0  # the scan's ray count: returns at ray 0 or rays - 1 lie on its edges
 
     @property
     def points(self) -> np.ndarray:
@@ -210,7 +211,7 @@ def clean_scan(ranges: Any, angle_min: float, angle_increment: float, range_min:
     return Returns(index=index, angles=angle_min + angle_increment * index, ranges=r[index],
                    blocked=np.diff(seen_between[index]) > 0, nan=int(nan.sum()),
                    too_close=int(too_close.sum()), no_return=int(no_return.sum()),
-                   far=int(far.sum()))
+                   far=int(far.sum()), rays=int(r.size))
 
 
 def segment(returns: Returns, config: PerceptionConfig) -> list[slice]:
@@ -321,15 +322,22 @@ def find_circles(returns: Returns, config: PerceptionConfig,
     """
     Return the circles of a scan's clusters in the laser frame (module text, steps 2 to 4).
 
-    Clusters of fewer than ``min_points`` returns are counted ``small_cluster``; refused
-    circles by their reason, into ``counts`` when given.
+    Clusters of fewer than ``min_points`` returns are counted ``small_cluster``; a cluster on
+    the scan's first or last ray is cut by the field of view and counted ``at_edge`` (the arc
+    of a disc leaving the view is short and its fit biased towards the laser: 10-20 cm on the
+    LMS200's edge while the robot passes a disc); refused circles by their reason, into
+    ``counts`` when given.
     """
     counts = Counter() if counts is None else counts
     points = returns.points
     kept: list[tuple[Circle, slice]] = []
+    edges = {0, returns.rays - 1}
     for cluster in segment(returns, config):
         if cluster.stop - cluster.start < config.min_points:
             counts['small_cluster'] += 1
+            continue
+        if {int(returns.index[cluster.start]), int(returns.index[cluster.stop - 1])} & edges:
+            counts['at_edge'] += 1
             continue
         circle, reason = _circle_of(points[cluster], returns.ranges[cluster], config)
         if circle is None:

@@ -16,9 +16,14 @@ scan (in odom) and keeps one :class:`Track` per obstacle:
 - **Correction.** A Kalman update with the detected centre, measurement noise
   ``centre_sigma`` per axis, covariance in Joseph's form.  The radius is the mean of the
   last ``radius_window`` detected radii.
-- **Life.** A track is confirmed (reported) from its ``min_hits``-th detection, and dropped
-  once ``timeout`` seconds have passed without one (tentative tracks too).  A scan older
-  than the last one is skipped (:attr:`ObstacleTracker.skipped`).
+- **Life.** A track is confirmed (reported) from its ``min_hits``-th detection.  It is
+  dropped once the laser has looked at it for ``timeout`` seconds without finding it: a scan
+  that misses a track counts against it only if the track is in the scan's view
+  (:func:`~.visibility.in_view`, when :meth:`ObstacleTracker.update` is told the view).  A
+  confirmed standing track out of view -- the obstacle the robot is passing, beside it now,
+  outside the LMS200's 180 deg -- is remembered for ``memory`` seconds after its last
+  detection; a tentative or moving one for ``timeout`` (its prediction is soon worthless).  A
+  scan older than the last one is skipped (:attr:`ObstacleTracker.skipped`).
 
 :meth:`ObstacleTracker.obstacles` reports the confirmed tracks as
 :class:`~p3at_nmpc.obstacles.Obstacle` at a time ``now``, moving at their estimated velocity;
@@ -32,7 +37,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass
 import math
-from typing import Iterable, Sequence
+from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -51,7 +56,9 @@ class Track:
     """
     One tracked obstacle: state ``[x, y, vx, vy]`` at ``stamp``, covariance, radii, hits.
 
-    ``last_hit`` is the stamp of its last detection; ``ident`` numbers tracks in the order
+    ``last_hit`` is the stamp of its last detection, ``accounted`` the last stamp at which
+    it was detected or out of the laser's view (a miss then is no evidence against it),
+    ``place`` its centre just after that detection; ``ident`` numbers tracks in the order
     they started.
     """
 
@@ -62,6 +69,14 @@ class Track:
     radii: deque
     ident: int
     hits: int = 1
+    accounted: float = -math.inf
+    place: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        """Account for a new track, in its place, at its first detection."""
+        self.accounted = max(self.accounted, self.last_hit)
+        if self.place is None:
+            self.place = self.state[:2].copy()
 
     @property
     def centre(self) -> np.ndarray:
@@ -109,7 +124,8 @@ class Track:
         p = a @ self.covariance @ a.T + gain @ r @ gain.T
         self.covariance = 0.5 * (p + p.T)
         self.radii.append(radius)
-        self.last_hit = self.stamp
+        self.last_hit = self.accounted = self.stamp
+        self.place = self.state[:2].copy()
         self.hits += 1
 
 
@@ -142,12 +158,14 @@ class ObstacleTracker:
         """Return the number of confirmed tracks held."""
         return sum(t.hits >= self.config.min_hits for t in self._tracks)
 
-    def update(self, detections: Iterable[Sequence], stamp: float) -> None:
+    def update(self, detections: Iterable[Sequence], stamp: float,
+               in_view: Callable[[np.ndarray, float], bool] | None = None) -> None:
         """
         Fuse one scan's detections ``(centre (2,), radius, ...)`` taken at ``stamp`` [s].
 
-        Tracks without a detection for ``timeout`` are dropped first; detections with a
-        non-finite centre or a non-positive radius are ignored.
+        ``in_view(centre, radius)`` says whether the scan should show a disc there (None:
+        every track is taken as in view).  Dead tracks (module text) are dropped first;
+        detections with a non-finite centre or a non-positive radius are ignored.
         """
         stamp = float(stamp)
         if not (math.isfinite(stamp) and stamp >= self._stamp):
@@ -155,7 +173,7 @@ class ObstacleTracker:
             return
         self._stamp = stamp
         cfg = self.config
-        self._tracks = [t for t in self._tracks if stamp - t.last_hit <= cfg.timeout]
+        self._tracks = [t for t in self._tracks if self._alive(t, stamp)]
         for track in self._tracks:
             track.predict(stamp, cfg.accel_sigma)
         found = [(np.asarray(d[0], dtype=float).reshape(2), float(d[1])) for d in detections]
@@ -167,6 +185,19 @@ class ObstacleTracker:
                 self._start(centre, radius, stamp)
             else:
                 track.correct(centre, radius, cfg.centre_sigma)
+        if in_view is not None:
+            for track in self._tracks:
+                if track.last_hit < stamp and not in_view(track.centre, track.radius):
+                    track.accounted = stamp
+
+    def _alive(self, track: Track, t: float) -> bool:
+        """Whether ``track`` still lives at ``t`` (module text, *Life*)."""
+        cfg = self.config
+        if t - track.accounted > cfg.timeout:
+            return False
+        standing = math.hypot(*track.velocity) < cfg.min_speed
+        remembered = cfg.memory if track.hits >= cfg.min_hits and standing else cfg.timeout
+        return t - track.last_hit <= max(remembered, cfg.timeout)
 
     def _associate(self, centres: list[np.ndarray]) -> list[Track | None]:
         """Return each detection's track (None: a new one), nearest pairs within the gate first."""
@@ -199,18 +230,21 @@ class ObstacleTracker:
         """
         Return the confirmed, live tracks as obstacles at time ``now`` [s].
 
-        Each moves at its estimated velocity, zero below ``min_speed``; its centre is carried
-        from the track's stamp to ``now`` at that velocity.
+        Each moves at its estimated velocity, its centre carried from the track's stamp to
+        ``now``; one slower than ``min_speed`` stands, where its last detection put it (the
+        noise of its velocity would carry the prediction off while the laser cannot see it:
+        25 cm over the 5 s of ``memory`` at 5 cm/s).
         """
         cfg = self.config
         out = []
         for track in self._tracks:
-            if track.hits < cfg.min_hits or not now - track.last_hit <= cfg.timeout:
+            if track.hits < cfg.min_hits or not self._alive(track, now):
                 continue
             velocity = track.velocity
             if math.hypot(*velocity) < cfg.min_speed:
-                velocity = np.zeros(2)
-            centre = track.centre + velocity * (now - track.stamp)
+                velocity, centre = np.zeros(2), track.place
+            else:
+                centre = track.centre + velocity * (now - track.stamp)
             out.append(Obstacle(float(centre[0]), float(centre[1]), track.radius,
                                 self.epsilon, float(velocity[0]), float(velocity[1])))
         return tuple(out)

@@ -94,13 +94,13 @@ class Probe:
         together, such as lists that must keep one length).  Return one result per value;
         TimeoutError if the service does not answer within ``timeout`` seconds.
         """
-        request = SetParameters.Request(parameters=_parameter_msgs(values))
+        request = SetParameters.Request(parameters=parameter_msgs(values))
         return self._call(SetParameters, f'{node}/set_parameters', request, timeout).results
 
     def set_parameters_atomically(self, node: str, values: Mapping[str, Any],
                                   timeout: float = 10.0) -> SetParametersResult:
         """Set parameters of ``node`` all at once, or none (``SetParametersAtomically``)."""
-        request = SetParametersAtomically.Request(parameters=_parameter_msgs(values))
+        request = SetParametersAtomically.Request(parameters=parameter_msgs(values))
         return self._call(SetParametersAtomically, f'{node}/set_parameters_atomically',
                           request, timeout).result
 
@@ -138,7 +138,7 @@ class Probe:
         self.node.destroy_node()
 
 
-def _parameter_msgs(values: Mapping[str, Any]) -> list[Any]:
+def parameter_msgs(values: Mapping[str, Any]) -> list[Any]:
     """Return ``rcl_interfaces/Parameter`` messages; list values keep their element type."""
     return [Parameter(name, value=list(v) if isinstance(v, tuple) else v).to_parameter_msg()
             for name, v in values.items()]

@@ -29,6 +29,8 @@ from p3at_nmpc.app.params import node_specs
 from p3at_nmpc.app.params_file import load_parameters
 from p3at_nmpc.config import from_values, SharedConfig
 from p3at_nmpc.control.nmpc import NmpcConfig, NmpcController
+from rcl_interfaces.msg import SetParametersResult
+from rcl_interfaces.srv import SetParametersAtomically
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -36,6 +38,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, PointCloud2
 from support.paths import CONFIG
+from support.rosprobe import parameter_msgs
 from visualization_msgs.msg import MarkerArray
 
 TOPICS = {
@@ -71,6 +74,8 @@ class Robot:
     initial_pose: tuple[float, float, float] = (2.3, 0.0, 1.7707963267948966)
     #: More parameters (ROS names), each given to the robot's nodes that declare it.
     parameters: Mapping[str, Any] = field(default_factory=dict)
+    #: Parameters of its controller alone, after those (what it knows of the world, ...).
+    controller_parameters: Mapping[str, Any] = field(default_factory=dict)
 
     @property
     def prefix(self) -> str:
@@ -92,8 +97,11 @@ class Robot:
         """Return the parameters of the node of ``role``: the robot's, where it declares them."""
         declared = node_specs(roster.entry(self.executables()[role]).node)
         values = {'dt': dt, 'seed': self.seed, 'initial_pose': list(self.initial_pose)}
+        chosen = dict(self.parameters)
+        if role == 'controller':
+            chosen.update(self.controller_parameters)
         values.update({k: list(v) if isinstance(v, tuple) else v
-                       for k, v in self.parameters.items() if k in declared})
+                       for k, v in chosen.items() if k in declared})
         return values
 
     def node(self, role: str) -> str:
@@ -155,6 +163,25 @@ class Witness:
     def _spin(self) -> None:
         while not self._stop.is_set():
             self._executor.spin_once(timeout_sec=0.05)
+
+    def set_parameters_atomically(self, node: str, values: Mapping[str, Any],
+                                  timeout: float = 10.0) -> SetParametersResult:
+        """Set parameters of ``node`` (absolute name) all at once, as ``ros2 param`` would."""
+        client = self.node.create_client(SetParametersAtomically,
+                                         f'{node}/set_parameters_atomically')
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                raise TimeoutError(f'{node} offers no set_parameters_atomically')
+            future = client.call_async(SetParametersAtomically.Request(
+                parameters=parameter_msgs(values)))
+            deadline = time.monotonic() + timeout
+            while not future.done():  # the witness's thread spins the node
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f'{node} did not answer within {timeout:g} s')
+                time.sleep(0.02)
+            return future.result().result
+        finally:
+            self.node.destroy_client(client)
 
     def foreign(self, ours: set[str], topics: Iterable[str]) -> list[str]:
         """Return what on the graph is not ours: other nodes, more publishers on a topic."""

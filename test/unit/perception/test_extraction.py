@@ -229,6 +229,7 @@ def test_the_inside_of_a_ring_is_in_front_and_gives_no_circle():
     # The laser 0.3 m from the centre of a 1 m ring, inside it: a concave arc.
     angles = SCAN['angle_min'] + SCAN['angle_increment'] * np.arange(RAYS)
     ranges = 0.3 * np.cos(angles) + np.sqrt(1.0 - (0.3 * np.sin(angles)) ** 2)
+    ranges[[0, -1]] = math.inf  # off the scan's edges, which cut a cluster short
     counts: Counter = Counter()
     assert find_circles(clean_scan(ranges, **SCAN), CONFIG, counts) == []
     assert counts['in_front'] == 1
@@ -281,13 +282,28 @@ def test_no_false_obstacle_over_five_thousand_scans_of_walls():
     assert false == 0
 
 
+def test_an_arc_cut_by_the_edge_of_the_view_is_not_fitted():
+    # A 0.3 m disc 1.5 m away, half of it beyond the scan's last ray (90 deg).
+    rng = np.random.default_rng(5)
+    at_laser = np.array([-MOUNT[0], 0.0, 0.0])  # the robot's pose that puts the laser at 0
+    cut = cast(at_laser, [(0.0, 1.5, 0.3)], rng=rng)
+    counts: Counter = Counter()
+    assert find_circles(clean_scan(cut, **SCAN), CONFIG, counts) == []
+    assert counts['at_edge'] == 1
+    inside = cast(at_laser, [(0.6, 1.5, 0.3)], rng=rng)  # the same disc, wholly in view
+    (circle,) = find_circles(clean_scan(inside, **SCAN), CONFIG)
+    assert abs(circle.radius - 0.3) < 0.03
+
+
 def test_a_circle_around_the_laser_is_a_phantom_and_dropped():
     # The laser 0.95 m from the centre of a 1 m circle, inside it, sees the arc by its side
-    # (rays 60..90 deg, noise-free): a good circle, but the robot cannot be inside an obstacle.
+    # (rays 60..89.5 deg, noise-free): a good circle, but the robot cannot be inside an
+    # obstacle.
     angles = SCAN['angle_min'] + SCAN['angle_increment'] * np.arange(RAYS)
     d, radius = 0.95, 1.0
     ranges = d * np.cos(angles) + np.sqrt(radius ** 2 - (d * np.sin(angles)) ** 2)
     ranges[angles < math.radians(60.0)] = math.inf
+    ranges[-1] = math.inf  # off the scan's edge, which cuts a cluster short
     counts: Counter = Counter()
     assert find_circles(clean_scan(ranges, **SCAN), CONFIG)  # the fit itself passes
     assert extract(ranges, robot_pose=(1, 2, 0.5), counts=counts, **SCAN) == []

@@ -95,6 +95,48 @@ def test_a_track_without_detections_is_dropped_after_the_timeout():
     assert tracker.count == 0 and tracker.tracks == ()
 
 
+def _standing_track(tracker: ObstacleTracker, centre=(2.0, 1.0), speed=0.0) -> float:
+    """Confirm a track at ``centre`` (moving at ``speed`` along x); return the last time."""
+    t = 0.0
+    for k in range(10):
+        t = k * DT
+        tracker.update([Circle(np.array([centre[0] + speed * t, centre[1]]), 0.3, 20)], t)
+    return t
+
+
+@pytest.mark.parametrize('speed, kept', [(0.0, CONFIG.memory), (1.0, CONFIG.timeout)])
+def test_an_obstacle_out_of_view_is_remembered_if_it_stands(speed, kept):
+    tracker = ObstacleTracker()
+    seen = _standing_track(tracker, speed=speed)
+    t = seen
+    while t < seen + CONFIG.memory + 1.0:
+        t += DT
+        tracker.update([], t, lambda centre, radius: False)  # beside the robot now
+        assert len(tracker.obstacles(t)) == (1 if t - seen <= kept else 0), (speed, t - seen)
+    assert tracker.tracks == ()
+
+
+def test_an_obstacle_in_view_and_not_found_is_dropped_after_the_timeout():
+    tracker = ObstacleTracker()
+    seen = _standing_track(tracker)
+    t = seen
+    while t < seen + CONFIG.timeout + 0.5:
+        t += DT
+        tracker.update([], t, lambda centre, radius: True)
+        assert len(tracker.obstacles(t)) == (1 if t - seen <= CONFIG.timeout else 0)
+
+
+def test_a_standing_track_keeps_its_place_under_a_noisy_velocity():
+    tracker = ObstacleTracker()
+    seen = _standing_track(tracker, speed=0.05)  # below min_speed: reported standing
+    place = tracker.tracks[0].centre.copy()
+    for k in range(1, 100):
+        tracker.update([], seen + k * DT, lambda centre, radius: False)
+    (obstacle,) = tracker.obstacles(seen + 99 * DT)
+    assert math.hypot(obstacle.x - place[0], obstacle.y - place[1]) < 1e-9
+    assert (obstacle.vx, obstacle.vy) == (0.0, 0.0)
+
+
 def test_two_obstacles_crossing_close_keep_their_radii():
     # A 0.45 m and a 0.2 m disc pass each other at 1 m/s, 0.75 m apart (0.1 m between their
     # surfaces), the large one in front: it hides the small one for 0.6 s as they cross.
