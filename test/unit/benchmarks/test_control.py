@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 from p3at_nmpc.benchmarks import control
-from p3at_nmpc.benchmarks.control import paper_problem, run, SETUPS, TRANSIENT
+from p3at_nmpc.benchmarks.control import paper_problem, PERCEIVED, run, SETUPS, TRANSIENT
 from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.control.dfl import DflConfig, DflController
 from p3at_nmpc.control.nmpc import NmpcConfig
@@ -72,3 +72,6 @@ def test_the_quick_run_measures_every_setup_and_they_track_alike():
         assert abs(figures['rms_vs_ipopt'] - 1.0) < 0.05, name  # one problem, one answer
     rti = [f for name, f in results.items() if name.startswith('rti')]
     assert all(f['speedup_vs_ipopt'] > 3.0 for f in rti)  # the point of the RTI
+    perceived = results[PERCEIVED]  # it found the obstacle it was not told of, and passed it
+    assert perceived['min_clearance_m'] > 0.0 and perceived['extraction_mean_ms'] > 0.0
+    assert perceived['step_with_extraction_mean_ms'] > perceived['mean_ms']
