@@ -40,6 +40,9 @@
     # casts its rays from there, the controllers place what the scan sees from there: 0.16 m
     # ahead of the robot's centre, facing forward.
     sensors.scan.mount: [0.16, 0.0, 0.0]
+    # The robot's footprint radius [m] (the circle round the P3-AT's 626 x 505 mm body): two
+    # robots of a shared world collide when their centres come closer than the sum.
+    robot_radius: 0.4
 
     # Reference trajectory (17): circle | figure_eight | waypoints | path (follow the routes
     # received on 'plan', see the controllers' goal and path parameters). The circle starts at
@@ -78,6 +81,11 @@
   ros__parameters:
     # Integration rate of the true state [Hz] (RK4, zero-order hold of the last command).
     rate: 100.0
+    # The other robots of this world, by namespace: the plant reads their ground_truth/odom,
+    # draws them into its scan and counts robot collisions. Empty: a world of its own. A peer
+    # silent for peer_timeout [s] is left out.
+    world.peers: []
+    world.peer_timeout: 1.0
     # No valid cmd_vel for this long stops the robot [s] (RosAria uses 0.6 s).
     cmd_vel_timeout: 0.5
     # Landmarks farther than this are not seen [m]; 0 means no limit.

@@ -307,6 +307,10 @@ class SharedConfig:
     obstacles_velocity_y: tuple[float, ...] = param(
         (), 'obstacle velocities, y [m/s]; empty: all stand', name='obstacles.velocity.y',
         kind='floats', lo=-10.0, hi=10.0)
+    robot_radius: float = param(
+        0.4, "the robot's footprint radius [m]: the circle round the P3-AT's 626 x 505 mm "
+        'body; two robots collide when their centres come closer than the sum of their radii',
+        name='robot_radius', lo=0.05, hi=5.0)
     laser_mount: tuple[float, ...] = param(
         (0.16, 0.0, 0.0), "the laser's pose on the robot (frame laser in base_link) [x m, y m, "
         'yaw rad]: the plant casts its rays from there, the controllers place what the scan '

@@ -13,7 +13,9 @@ Obstacles (18) move at their constant velocities: obstacle ``i`` listed at ``p_o
 the start; the time of a runtime change after one, so a moved obstacle moves on from where it
 was put).  Collisions and clearances are taken against the obstacles where they are at each
 integration step, so an obstacle that runs into a standing robot is a collision too.  The
-laser (:mod:`p3at_nmpc.perception.laser`) casts its rays at them there as well.
+laser (:mod:`p3at_nmpc.perception.laser`) casts its rays at them there as well, and at the
+other robots of a shared world (:mod:`p3at_nmpc.peers`, ``world.peers``), whose contacts
+with this one are counted apart (``robot_collisions``).
 
 Independent random streams (actuator, sensors, laser) are spawned from one seed, so that
 changing what is measured never changes the path the robot's wheels take (common random
@@ -31,6 +33,7 @@ from .config import param, SharedConfig
 from .interfaces import Measurement
 from .model import landmark_measurement_np, MotionNoise, rk4_np, wrap_angle
 from .obstacles import clearance, Obstacle, obstacles_from_config
+from .peers import Peers
 from .perception.laser import laser_pose, LaserConfig, ray_distances, scan_ranges
 
 __all__ = ['PlantConfig', 'ClockConfig', 'Plant']
@@ -107,6 +110,8 @@ class Plant:
         self._draw_age = np.inf  # time since the held draw was taken [s]
         self.real_control = np.zeros(2)
         self.collisions = 0
+        #: The other robots in this world (world.peers; none by default).
+        self.peers = Peers(radius=shared.robot_radius)
         self.min_clearance = float(clearance(self.state[:2], self.obstacles))
         self._inside = self.min_clearance < 0.0
 
@@ -184,6 +189,7 @@ class Plant:
             self.collisions += 1
         self._inside = inside
         self.min_clearance = min(self.min_clearance, d)
+        self.peers.track(self.state, self.t)
         return d
 
     def measure(self, t: float | None = None) -> Measurement:
@@ -205,11 +211,13 @@ class Plant:
         """
         Return the laser's ranges (REP-117) from the true pose, at the obstacles where they are.
 
-        The laser is at ``sensors.scan.mount`` on the robot; the noise comes from the laser's
-        own stream (module text).
+        The laser is at ``sensors.scan.mount`` on the robot; the other robots of the world
+        (:attr:`peers`) are discs of their footprint where they are; the noise comes from the
+        laser's own stream (module text).
         """
         origin = laser_pose(self.state, self.shared.laser_mount)
-        distances = ray_distances(origin, laser.angles, self.obstacles_now)
+        distances = ray_distances(origin, laser.angles,
+                                  self.obstacles_now + self.peers.at(self.t))
         return scan_ranges(distances, laser, self._laser_rng)
 
     def _visible(self, true_range_bearing: np.ndarray) -> np.ndarray:

@@ -50,7 +50,7 @@ class Entry:
 ROSTER = (
     Entry('plant_node', 'p3at_plant', 'plant',
           (SHARED, 'p3at_nmpc.plant:PlantConfig', 'p3at_nmpc.perception.laser:LaserConfig',
-           COMMANDS, 'p3at_nmpc.plant:ClockConfig')),
+           COMMANDS, 'p3at_nmpc.peers:PeersConfig', 'p3at_nmpc.plant:ClockConfig')),
     Entry('ekf_node', 'ekf_estimator', 'estimator',
           (SHARED, 'p3at_nmpc.loop.estimator_loop:EstimatorLoopConfig', COMMANDS,
            'p3at_nmpc.estimation.ekf:EkfConfig'), 'ekf', 'p3at_nmpc.estimation.ekf:Ekf'),

@@ -178,6 +178,10 @@ class PlantLoop:
         return Scan(now, self.plant.scan(laser), laser.angle_min, laser.angle_increment,
                     laser.range_min, laser.range_max)
 
+    def on_peer(self, name: str, pose: np.ndarray, speed: float, stamp: float) -> None:
+        """Take another robot's true pose and speed at ``stamp`` [s] (its ground truth)."""
+        self.plant.peers.update(name, pose, speed, stamp - self.start)
+
     def drain_scans(self) -> list[Scan]:
         """Return the scans taken since the last call, oldest first, and forget them."""
         scans, self._scans = self._scans, []
@@ -197,6 +201,8 @@ class PlantLoop:
         errors, warnings, values = self.mux.assess(self._last_tick)
         if p.min_clearance < 0.0:
             errors.insert(0, f'collision: {p.collisions} obstacle entries')
+        if p.peers.collisions:
+            errors.insert(0, f'robot collision: {p.peers.collisions} contacts with other robots')
         rate = p.config.rate
         if 0.0 < self.loop_rate < RATE_MARGIN * rate:
             warnings.append(f'ticking at {self.loop_rate:,.0f} Hz of rate {rate:,.0f} Hz: '
@@ -209,4 +215,5 @@ class PlantLoop:
             'collisions': p.collisions, 'min_clearance_m': round(p.min_clearance, 6),
             'loop_rate_hz': round(self.loop_rate, 2), 'sim_time_s': round(p.t, 3),
             'x': round(float(p.state[0]), 4), 'y': round(float(p.state[1]), 4),
-            'theta': round(float(p.state[2]), 4), **values})
+            'theta': round(float(p.state[2]), 4), **values,
+            **(p.peers.values() if p.peers.config.peers else {})})

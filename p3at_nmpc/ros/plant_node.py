@@ -14,6 +14,10 @@ local) at start, whenever the obstacles change, and every :data:`MARKER_PERIOD` 
 obstacle moves (where it is then); ``/diagnostics`` every second.  The streams are reliable,
 depth 10.
 
+A robot in a shared world (``world.peers``, :mod:`p3at_nmpc.peers`) subscribes each peer's
+``/<peer>/ground_truth/odom`` (reliable): its laser sees the peers, and its diagnostics add
+``robot_collisions`` and ``min_robot_distance_m``.
+
 The laser's frame is at ``sensors.scan.mount`` in ``base_link``.  That is a shared parameter,
 so every node knows it; no ``/tf_static`` transform is published, because ``tf2_msgs`` is not
 among the package's dependencies (no tf2 package installs on the machines it runs on).
@@ -43,7 +47,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from .command_inputs import CommandInputs
 from .conversions import (command_from_twist, heading_msg, landmarks_msg, MessageError,
-                          odometry_msg, scan_msg)
+                          odometry_msg, pose_from_odometry, scan_msg, stamp_to_seconds)
 from .markers import marker, obstacle_markers
 from .node_base import ConfiguredNode, level_byte, RosLog, run_node
 from .qos import LATCHED, RELIABLE
@@ -51,6 +55,7 @@ from ..config import SharedConfig
 from ..loop.command_mux import CommandConfig
 from ..loop.plant_loop import PlantLoop, Sample
 from ..obstacles import obstacles_from_config
+from ..peers import PeersConfig
 from ..perception.laser import LaserConfig, Scan
 from ..plant import ClockConfig, Plant, PlantConfig
 
@@ -68,10 +73,12 @@ class PlantNode(ConfiguredNode):
         super().__init__('p3at_plant', {'shared': (SharedConfig, ''), 'plant': (PlantConfig, ''),
                                         'laser': (LaserConfig, ''),
                                         'clock': (ClockConfig, ''),
-                                        'command': (CommandConfig, '')})
+                                        'command': (CommandConfig, ''),
+                                        'peers': (PeersConfig, '')})
         shared, config = self.config('shared'), self.config('plant')
         clock_config, laser = self.config('clock'), self.config('laser')
         self.plant = Plant(shared, config)
+        self.plant.peers.config = self.config('peers')
         self.odom_pub = self.create_publisher(Odometry, 'ground_truth/odom', RELIABLE)
         self.heading_pub = self.create_publisher(Imu, 'sensors/heading', RELIABLE)
         self.landmarks_pub = self.create_publisher(PointCloud2, 'sensors/landmarks', RELIABLE)
@@ -92,6 +99,9 @@ class PlantNode(ConfiguredNode):
             self.create_timer(period, self._tick)
         self.inputs = CommandInputs(self, self.loop.mux, shared.cmd_vel_stamped,
                                     self._on_command, self._seconds, self.publish_if_raised)
+        for peer in self.plant.peers.config.peers:
+            self.create_subscription(Odometry, f'/{peer.strip("/")}/ground_truth/odom',
+                                     self._peer_callback(peer.strip('/')), RELIABLE)
         self._publish_markers()
         self.create_timer(MARKER_PERIOD, self._refresh_markers)
         self._publish_sample(self.loop.sample(self.loop.start))
@@ -117,6 +127,16 @@ class PlantNode(ConfiguredNode):
                                  sequence=sequence)
         except MessageError as err:
             self.loop.on_command(None, self._seconds(), str(err), index, sequence)
+
+    def _peer_callback(self, name: str):
+        def on_peer(msg: Odometry) -> None:
+            try:
+                pose, _ = pose_from_odometry(msg)
+            except MessageError:
+                pose = np.full(3, np.nan)  # counted as rejected
+            self.loop.on_peer(name, pose, float(msg.twist.twist.linear.x),
+                              stamp_to_seconds(msg.header.stamp))
+        return on_peer
 
     def _tick(self) -> None:
         """Integrate since the last tick and publish the samples of the sample times passed."""
