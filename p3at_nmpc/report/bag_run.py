@@ -69,6 +69,7 @@ class BagRun:
     world: World
     reported: dict[str, dict[str, str]]  # diagnostic status name -> its last key/values
     counts: dict[str, int]  # messages read per topic
+    epoch: float = 0.0  # [s] the stamp clock's reading at time 0 of the run's clock
 
 
 def _topic(namespace: str, name: str) -> str:
@@ -250,4 +251,5 @@ def read_run(bag_dir: str | os.PathLike[str], namespace: str = '',
     plant = [v for v in reported.values() if 'collisions' in v]
     if plant:
         log.collisions = int(_number(plant[-1], 'collisions'))
-    return BagRun(log.samples(world.obstacles, world.at), world, reported, counts)
+    return BagRun(log.samples(world.obstacles, world.at), world, reported, counts,
+                  epoch * 1e-9)

@@ -30,8 +30,9 @@ from ..config import SharedConfig
 from ..evaluation.metrics import ALL_COLUMNS, compute_metrics, markdown_table, Metrics, World
 from ..evaluation.run_log import SimResult
 
-__all__ = ['plot_trajectory', 'trajectory_figure', 'controls_figure', 'localisation_figure',
-           'compute_time_figure', 'comparison_figure', 'write_report', 'write_json', 'FIGURES']
+__all__ = ['plot_trajectory', 'plot_world', 'trajectory_figure', 'controls_figure',
+           'localisation_figure', 'compute_time_figure', 'comparison_figure', 'write_report',
+           'write_json', 'FIGURES']
 
 #: The files :func:`write_report` writes beside ``metrics.json`` and ``metrics.md``.
 FIGURES = ('trajectory.png', 'controls.png', 'localisation.png', 'compute_time.png')
@@ -53,6 +54,15 @@ def plot_trajectory(ax: Axes, run: SimResult, world: World, title: str = '',
         ax.plot(run.x_hat[:, 0], run.x_hat[:, 1], ':', color='C1', lw=1.0, label='estimate')
     ax.plot(run.x_true[:, 0], run.x_true[:, 1], color='C0', lw=1.2, label='true')
     ax.plot(*run.x_true[0, :2], 'o', color='C0', ms=5, label='start')
+    plot_world(ax, run, world)
+    if title:
+        ax.set_title(title)
+    if legend:
+        ax.legend(loc='upper left', bbox_to_anchor=(1.02, 1.0), fontsize='small')
+
+
+def plot_world(ax: Axes, run: SimResult, world: World) -> None:
+    """Draw the obstacles over ``run`` (see :func:`_plot_obstacles`) and the landmarks."""
     _plot_obstacles(ax, run, world)
     if world.landmarks:
         ax.plot(*np.array(world.landmarks).T, '^', color='C2', ms=7, label='landmarks')
@@ -60,10 +70,6 @@ def plot_trajectory(ax: Axes, run: SimResult, world: World, title: str = '',
     ax.set_xlabel('x [m]')
     ax.set_ylabel('y [m]')
     ax.grid(True, alpha=0.3)
-    if title:
-        ax.set_title(title)
-    if legend:
-        ax.legend(loc='upper left', bbox_to_anchor=(1.02, 1.0), fontsize='small')
 
 
 def _plot_obstacles(ax: Axes, run: SimResult, world: World) -> None:

@@ -23,10 +23,11 @@ from __future__ import annotations
 
 import argparse
 from datetime import datetime, timezone
+import json
 from pathlib import Path
 import sys
 import time
-from typing import Any
+from typing import Any, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import rclpy
@@ -35,6 +36,7 @@ from rclpy.signals import SignalHandlerOptions
 import yaml
 
 from ..app import roster
+from ..app.fleet_file import FleetRobot, read_fleet_file
 from ..app.launcher import Interrupted, NodeGroup, NodeSpec, ros_environment, StopSignals
 from ..app.output import output_dir
 from ..app.params import (add_system_arguments, default_params_file, node_specs,
@@ -57,6 +59,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--out', type=Path, default=None,
                         help='output directory (default out/run-UTCTIME)')
     parser.add_argument('--namespace', default='', help='run the whole system under /NAME')
+    parser.add_argument('--fleet', type=Path, default=None, metavar='FILE',
+                        help='start the robots of a fleet file in one world, each in its '
+                             'namespace (see p3at_nmpc/app/fleet_file.py); one recorder, one '
+                             'bag, one report per robot and one of the fleet')
     parser.add_argument('--startup-timeout', type=float, default=180.0,
                         help='seconds to wait for every node (the first NMPC build compiles C)')
     parser.add_argument('--no-report', action='store_true', help='record only')
@@ -65,20 +71,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 class _Monitor:
     """Watches ``/diagnostics`` in the launcher process to know which nodes are up."""
 
-    def __init__(self, namespace: str, signals: StopSignals) -> None:
+    def __init__(self, signals: StopSignals) -> None:
         rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
         self.node = Node('p3at_launch_monitor')
         self.signals = signals
-        self.prefix = '/' + namespace.strip('/') + '/' if namespace.strip('/') else '/'
+        #: By fully qualified node name (the statuses' hardware_id): key/values, and
+        #: (level, message).
         self.latest: dict[str, dict[str, str]] = {}
-        self.status: dict[str, tuple[bytes, str]] = {}  # node name -> (level, message)
+        self.status: dict[str, tuple[bytes, str]] = {}
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 50)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            if status.hardware_id == self.prefix + status.name:
-                self.latest[status.name] = {kv.key: kv.value for kv in status.values}
-                self.status[status.name] = (status.level, status.message)
+            if status.hardware_id.endswith('/' + status.name):
+                self.latest[status.hardware_id] = {kv.key: kv.value for kv in status.values}
+                self.status[status.hardware_id] = (status.level, status.message)
 
     def spin(self, seconds: float) -> None:
         """Spin for ``seconds``, or until a stop signal arrives."""
@@ -91,94 +98,161 @@ class _Monitor:
         rclpy.try_shutdown()
 
 
-def _progress(monitor: _Monitor, elapsed: float, duration: float, controller: str) -> str:
-    plant = monitor.latest.get('p3at_plant', {})
-    ctrl = monitor.latest.get(controller, {})
-    return (f'  t = {elapsed:5.1f} / {duration:.0f} s   robot at ({plant.get("x", "?")}, '
-            f'{plant.get("y", "?")})   {controller} {ctrl.get("status", "?")}, '
-            f'{ctrl.get("solve_time_ms", "?")} ms   collisions {plant.get("collisions", "?")}  ')
+def _progress(monitor: _Monitor, elapsed: float, duration: float,
+              robots: Sequence[FleetRobot]) -> str:
+    head = f'  t = {elapsed:5.1f} / {duration:.0f} s   '
+    if len(robots) > 1:
+        plants = [monitor.latest.get(_fqn(r.namespace, 'p3at_plant'), {}) for r in robots]
+        return (head + f'{len(robots)} robots   collisions '
+                f'{sum(int(p.get("collisions", 0)) for p in plants)}   robot collisions '
+                f'{sum(int(p.get("robot_collisions", 0)) for p in plants) // 2}  ')
+    robot = robots[0]
+    controller = roster.chosen('controller', robot.controller).node
+    plant = monitor.latest.get(_fqn(robot.namespace, 'p3at_plant'), {})
+    ctrl = monitor.latest.get(_fqn(robot.namespace, controller), {})
+    return (head + f'robot at ({plant.get("x", "?")}, {plant.get("y", "?")})   {controller} '
+            f'{ctrl.get("status", "?")}, {ctrl.get("solve_time_ms", "?")} ms   collisions '
+            f'{plant.get("collisions", "?")}  ')
 
 
-def _specs(args: argparse.Namespace, params: Path, overrides: dict[str, dict[str, Any]],
+def _fqn(namespace: str, node: str) -> str:
+    """Return the fully qualified name of ``node`` in ``namespace`` ('' for none)."""
+    return f'/{namespace}/{node}' if namespace else f'/{node}'
+
+
+def _nodes(robot: FleetRobot) -> list[str]:
+    """Return the node names of a robot: plant, estimator, controller."""
+    return ['p3at_plant', roster.chosen('estimator', robot.estimator).node,
+            roster.chosen('controller', robot.controller).node]
+
+
+def _robots(args: argparse.Namespace) -> tuple[FleetRobot, ...]:
+    """Return the robots to start: the fleet file's, or one (``--namespace``)."""
+    if args.fleet is None:
+        return (FleetRobot(args.namespace.strip('/'), args.estimator, args.controller),)
+    if args.namespace:
+        raise ConfigError('--fleet and --namespace exclude each other: the fleet file names '
+                          "each robot's namespace")
+    return read_fleet_file(args.fleet, args.estimator, args.controller)
+
+
+def _specs(robots: Sequence[FleetRobot], params: Path, overrides: Overrides,
            bag_dir: Path) -> list[NodeSpec]:
-    executables = ['recorder_node', 'plant_node',
-                   roster.chosen('estimator', args.estimator).executable,
-                   roster.chosen('controller', args.controller).executable]
-    specs = []
-    for exe in executables:
-        values = dict(overrides.get(roster.entry(exe).node, {}))
-        if exe == 'recorder_node':
-            values['output'] = str(bag_dir)
-        specs.append(NodeSpec(exe, [params], values, namespace=args.namespace))
+    """Return the recorder (in the one robot's namespace, or at the root) and every node."""
+    recorder = dict(overrides[RECORDER], output=str(bag_dir))
+    single = robots[0].namespace if len(robots) == 1 else ''
+    specs = [NodeSpec('recorder_node', [params], recorder, namespace=single)]
+    for robot in robots:
+        for node in _nodes(robot):
+            specs.append(NodeSpec(roster.by_node(node).executable, [params],
+                                  overrides[robot.namespace, node],
+                                  namespace=robot.namespace))
     return specs
 
 
-def _check_parameters(params: Path, overrides: dict[str, dict[str, Any]],
-                      namespace: str) -> None:
+#: ``overrides[RECORDER]`` the recorder's; ``overrides[namespace, node]`` a robot's node's.
+Overrides = dict[Any, dict[str, Any]]
+RECORDER = 'p3at_recorder'
+
+
+def _route(robots: Sequence[FleetRobot], assignments: list[str]) -> Overrides:
+    """
+    Route ``--set`` (and ``--path``) to every robot's nodes, then each robot's own ``set``.
+
+    A ``NODE:NAME=VALUE`` for a node that a robot does not run skips that robot (another may
+    run it); one that no robot runs, or a NAME no node has, is refused.  In a fleet each
+    plant lists the others in ``world.peers`` unless its robot's ``set`` says otherwise.
+    """
+    every = sorted({RECORDER, *(n for r in robots for n in _nodes(r))})
+    routed = {RECORDER: route_overrides(assignments, every)[RECORDER]}
+    for robot in robots:
+        nodes = _nodes(robot)
+        mine = [a for a in assignments
+                if ':' not in a.split('=')[0] or a.split(':')[0] in nodes]
+        general = route_overrides(mine, [RECORDER, *nodes])
+        peers = [r.namespace for r in robots if r is not robot]
+        own = ([f'p3at_plant:world.peers={json.dumps(peers)}'] if len(robots) > 1 else [])
+        own = route_overrides(own + list(robot.overrides), nodes)
+        for node in nodes:
+            routed[robot.namespace, node] = {**general[node], **own[node]}
+    return routed
+
+
+def _check_parameters(params: Path, overrides: Overrides, robots: Sequence[FleetRobot]
+                      ) -> None:
     """Read the parameter file as each node will and check every value (ConfigError)."""
-    for node, node_overrides in overrides.items():
+    single = robots[0].namespace if len(robots) == 1 else ''
+    checks = [(RECORDER, single, overrides[RECORDER])]
+    checks += [(node, r.namespace, overrides[r.namespace, node]) for r in robots
+               for node in _nodes(r)]
+    for node, namespace, node_overrides in checks:
         values = load_parameters([params], node, namespace or '/', node_overrides)
         for name, spec in node_specs(node).items():
             if name in values:
                 validate_value(spec, values[name])
 
 
-def _prepare(args: argparse.Namespace) -> tuple[Path, Path, dict[str, dict[str, Any]]]:
+def _prepare(args: argparse.Namespace
+             ) -> tuple[Path, Path, tuple[FleetRobot, ...], Overrides]:
     """
     Check everything that can be checked before a node starts; create the output directory.
 
-    Return the parameter file, the output directory and the overrides per node; raise
-    :class:`ConfigError` with one line otherwise.
+    Return the parameter file, the output directory, the robots and the overrides per node;
+    raise :class:`ConfigError` with one line otherwise.
     """
     params = args.params or default_params_file()
+    robots = _robots(args)
     stamp = datetime.now(timezone.utc).strftime('%Y%m%d-%H%M%S')
     out = (args.out or Path('out') / f'run-{stamp}').resolve()
     bag_dir = out / 'bag'
     if bag_dir.exists() and not (bag_dir.is_dir() and not any(bag_dir.iterdir())):
         raise ConfigError(f'{bag_dir} exists and is not an empty directory; choose another '
                           '--out')
-    estimator = roster.chosen('estimator', args.estimator).node
-    controller = roster.chosen('controller', args.controller).node
-    overrides = route_overrides(system_overrides(args),
-                                ['p3at_recorder', 'p3at_plant', estimator, controller])
-    _check_parameters(params, overrides, args.namespace)
+    overrides = _route(robots, system_overrides(args))
+    _check_parameters(params, overrides, robots)
+
+    def plain(values: dict[str, Any]) -> dict[str, Any]:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()}
     (output_dir(out) / 'launch.yaml').write_text(yaml.safe_dump({
-        'estimator': args.estimator, 'controller': args.controller, 'params': str(params),
-        'overrides': {n: {k: list(v) if isinstance(v, tuple) else v for k, v in o.items()}
-                      for n, o in overrides.items()},
-        'duration': args.duration, 'namespace': args.namespace}))
-    return params, out, overrides
+        'robots': [{'namespace': r.namespace, 'estimator': r.estimator,
+                    'controller': r.controller,
+                    'overrides': {n: plain(overrides[r.namespace, n]) for n in _nodes(r)}}
+                   for r in robots],
+        'recorder': plain(overrides[RECORDER]), 'params': str(params),
+        'duration': args.duration}))
+    return params, out, robots, overrides
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the system; return the exit status of the module docstring."""
     with StopSignals() as signals:
         try:
-            params, out, overrides = _prepare(args)
+            params, out, robots, overrides = _prepare(args)
         except ConfigError as err:
             print(f'error: {err}', file=sys.stderr)
             return 2
         if signals.requested:
             return signals.exit_status
-        return _launch(args, params, out, overrides, signals)
+        return _launch(args, params, out, robots, overrides, signals)
 
 
 def _launch(args: argparse.Namespace, params: Path, out: Path,
-            overrides: dict[str, dict[str, Any]], signals: StopSignals) -> int:
+            robots: tuple[FleetRobot, ...], overrides: Overrides, signals: StopSignals) -> int:
     """Start the nodes, run, stop them in order, then report."""
     bag_dir = out / 'bag'
-    estimator = roster.chosen('estimator', args.estimator).node
-    controller = roster.chosen('controller', args.controller).node
     env = ros_environment()
-    print(f'p3at launch: {args.estimator.upper()} + {args.controller.upper()} over DDS '
+    what = (f'{robots[0].estimator.upper()} + {robots[0].controller.upper()}'
+            if len(robots) == 1 else f'a fleet of {len(robots)} robots')
+    print(f'p3at launch: {what} over DDS '
           f'(ROS_AUTOMATIC_DISCOVERY_RANGE={env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}), '
           f'params {params}, output {out}')
-    monitor = _Monitor(args.namespace, signals)
+    monitor = _Monitor(signals)
     status = 0
     with NodeGroup(out / 'logs', env) as group:
-        for spec in _specs(args, params, overrides, bag_dir):
+        specs = _specs(robots, params, overrides, bag_dir)
+        for spec in specs:
             group.start(spec)
-        wanted = {'p3at_recorder', 'p3at_plant', estimator, controller}
+        wanted = {_fqn(s.namespace, s.node_name) for s in specs}
         start = time.monotonic()
         while set(monitor.latest) < wanted and not group.failed() and not signals.requested:
             if time.monotonic() - start > args.startup_timeout:
@@ -197,13 +271,14 @@ def _launch(args: argparse.Namespace, params: Path, out: Path,
         elif not signals.requested:
             print(f'  every node is up after {time.monotonic() - start:.1f} s; '
                   f'running {args.duration:g} s (Ctrl-C stops early)')
-            status = _run_for(args.duration, monitor, group, controller)
+            status = _run_for(args.duration, monitor, group, robots)
         codes = group.stop(first=STOP_ORDER)  # a second signal is ignored: it cannot cut this
     monitor.close()
     bad = {name: code for name, code in codes.items() if code not in (0, None)}
     if bad:
         print(f'warning: nodes exited with {bad}; logs in {out / "logs"}', file=sys.stderr)
-    level, message = monitor.status.get('p3at_recorder', (DiagnosticStatus.OK, ''))
+    recorder = _fqn(robots[0].namespace if len(robots) == 1 else '', RECORDER)
+    level, message = monitor.status.get(recorder, (DiagnosticStatus.OK, ''))
     if level == DiagnosticStatus.ERROR:
         print(f'warning: the recorder reported: {message}', file=sys.stderr)
     print(f'  bag: {bag_dir}')
@@ -214,14 +289,15 @@ def _launch(args: argparse.Namespace, params: Path, out: Path,
     if status == 0 and not args.no_report:
         try:
             with signals.interruptible():
-                status = _report(bag_dir, out, args)
+                status = _report(bag_dir, out, robots)
         except Interrupted:
             print(f'  stopped by {signals.name} during the report; the bag is complete')
             return signals.exit_status
     return status
 
 
-def _run_for(duration: float, monitor: _Monitor, group: NodeGroup, controller: str) -> int:
+def _run_for(duration: float, monitor: _Monitor, group: NodeGroup,
+             robots: Sequence[FleetRobot]) -> int:
     """Run until ``duration`` passes, a node dies or a stop signal; show progress as it goes."""
     start = time.monotonic()
     tty = sys.stdout.isatty()
@@ -230,7 +306,7 @@ def _run_for(duration: float, monitor: _Monitor, group: NodeGroup, controller: s
         monitor.spin(0.5)
         if tty or elapsed - shown >= 10.0:
             shown = elapsed
-            line = _progress(monitor, elapsed, duration, controller)
+            line = _progress(monitor, elapsed, duration, robots)
             sys.stdout.write('\r' + line if tty else line + '\n')
             sys.stdout.flush()
         if group.failed():
@@ -248,18 +324,42 @@ def _run_for(duration: float, monitor: _Monitor, group: NodeGroup, controller: s
 USABLE_METRICS = ('tracking_rms_m', 'localisation_position_mm')
 
 
-def _report(bag_dir: Path, out: Path, args: argparse.Namespace) -> int:
-    """Write the report; return 1 (with one line saying why) if it has no usable metrics."""
+def _report(bag_dir: Path, out: Path, robots: Sequence[FleetRobot]) -> int:
+    """
+    Write the report; return 1 (with one line saying why) if it has no usable metrics.
+
+    One robot: its report in ``out``.  A fleet: each robot's in ``out/NAMESPACE`` and the
+    fleet's (:func:`~p3at_nmpc.report.fleet.fleet_report`) in ``out``.
+    """
     from ..bag.reader import BagReadError
-    from ..evaluation.metrics import format_value
     from ..report import report_bag  # matplotlib only when a report is asked for
+    from ..report.fleet import fleet_report
+    status = 0
     try:
-        metrics = report_bag(bag_dir, out, namespace=args.namespace,
-                             title=f'{args.estimator.upper()}-{args.controller.upper()} over DDS')
+        for robot in robots:
+            where = out / robot.namespace if len(robots) > 1 else out
+            metrics = report_bag(bag_dir, where, namespace=robot.namespace,
+                                 title=f'{robot.estimator.upper()}-{robot.controller.upper()} '
+                                       f'over DDS' + (f' ({robot.namespace})'
+                                                      if robot.namespace else ''))
+            status = max(status, _print_metrics(metrics, where, robot.namespace))
+        if len(robots) > 1:
+            summary = fleet_report(bag_dir, out, [r.namespace for r in robots])
+            print(f'  the fleet: {out / "fleet.md"}, robot collisions '
+                  f'{summary["robot_collisions"]}')
+            for pair in summary['pairs']:
+                print(f'    {pair["pair"][0]} - {pair["pair"][1]}: least distance '
+                      f'{pair["min_distance_m"]:.3f} m')
     except BagReadError as err:
         print(f'error: {err}', file=sys.stderr)
         return 1
-    print(f'  figures and metrics: {out}')
+    return status
+
+
+def _print_metrics(metrics: dict[str, Any], out: Path, namespace: str) -> int:
+    """Print a robot's headline figures; 1 (with one line saying why) if none are usable."""
+    from ..evaluation.metrics import format_value
+    print(f'  figures and metrics{" of " + namespace if namespace else ""}: {out}')
     headline = ('tracking_rms_m', 'path_rms_m', 'free_space_rms_m', 'localisation_position_mm',
                 'localisation_theta_mrad', 'nees_mean', 'min_clearance_m', 'collisions',
                 'compute_mean_ms', 'compute_p99_ms', 'compute_max_ms', 'deadline_misses',

@@ -96,12 +96,14 @@ def test_launch_path_sets_the_kind_everywhere_and_the_file_in_the_controller(tmp
     launch.add_arguments(parser)
     args = parser.parse_args(['--controller', 'dfl', '--path', str(route),
                               '--out', str(tmp_path / 'run')])
-    _, out, overrides = launch._prepare(args)  # what starts nothing: the checks, launch.yaml
+    _, out, _, routed = launch._prepare(args)  # what starts nothing: the checks, launch.yaml
+    overrides = {'p3at_recorder': routed['p3at_recorder'],
+                 **{n: routed['', n] for n in ('p3at_plant', 'mhe_estimator', 'dfl_controller')}}
     assert overrides['dfl_controller']['path.file'] == str(route)
     assert {n: o['trajectory.kind'] for n, o in overrides.items()} == dict.fromkeys(
         ['p3at_recorder', 'p3at_plant', 'mhe_estimator', 'dfl_controller'], 'path')
     assert sum('path.file' in o for o in overrides.values()) == 1
-    recorded = yaml.safe_load((out / 'launch.yaml').read_text())['overrides']
+    recorded = yaml.safe_load((out / 'launch.yaml').read_text())['robots'][0]['overrides']
     assert recorded['dfl_controller']['path.file'] == str(route)
 
 
