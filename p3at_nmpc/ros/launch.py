@@ -51,6 +51,19 @@ STOP_ORDER = tuple(e.executable for role in roster.STOP_ORDER for e in roster.RO
                    if e.role == role)
 
 
+#: What ``--only`` may name: the roles of the roster.
+PARTS = ('recorder', 'plant', 'estimator', 'controller')
+
+
+def _parts(text: str) -> tuple[str, ...]:
+    """Parse ``--only``: a comma-separated, non-empty subset of :data:`PARTS`."""
+    parts = tuple(p.strip() for p in text.split(',') if p.strip())
+    unknown = [p for p in parts if p not in PARTS]
+    if not parts or unknown:
+        raise argparse.ArgumentTypeError(f'{text!r}: name some of {", ".join(PARTS)}')
+    return parts
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the options of ``p3at launch`` (docs/design.md, section 3)."""
     add_system_arguments(parser)
@@ -59,6 +72,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--out', type=Path, default=None,
                         help='output directory (default out/run-UTCTIME)')
     parser.add_argument('--namespace', default='', help='run the whole system under /NAME')
+    parser.add_argument('--only', type=_parts, default=PARTS, metavar='PARTS',
+                        help='start only these parts, comma-separated, of ' + ', '.join(PARTS)
+                        + ' (default all): one robot across two hosts, e.g. --only plant on '
+                        'the robot and --only estimator,controller,recorder on the base '
+                        'station; the report needs the recorder')
     parser.add_argument('--fleet', type=Path, default=None, metavar='FILE',
                         help='start the robots of a fleet file in one world, each in its '
                              'namespace (see p3at_nmpc/app/fleet_file.py); one recorder, one '
@@ -249,12 +267,14 @@ def _launch(args: argparse.Namespace, params: Path, out: Path,
     monitor = _Monitor(signals)
     status = 0
     with NodeGroup(out / 'logs', env) as group:
-        specs = _specs(robots, params, overrides, bag_dir)
+        specs = [s for s in _specs(robots, params, overrides, bag_dir)
+                 if roster.entry(s.executable).role in args.only]
         for spec in specs:
             group.start(spec)
         wanted = {_fqn(s.namespace, s.node_name) for s in specs}
         start = time.monotonic()
-        while set(monitor.latest) < wanted and not group.failed() and not signals.requested:
+        while not wanted <= set(monitor.latest) and not group.failed() \
+                and not signals.requested:
             if time.monotonic() - start > args.startup_timeout:
                 break
             monitor.spin(0.2)
@@ -281,11 +301,14 @@ def _launch(args: argparse.Namespace, params: Path, out: Path,
     level, message = monitor.status.get(recorder, (DiagnosticStatus.OK, ''))
     if level == DiagnosticStatus.ERROR:
         print(f'warning: the recorder reported: {message}', file=sys.stderr)
-    print(f'  bag: {bag_dir}')
+    if 'recorder' in args.only:
+        print(f'  bag: {bag_dir}')
     if signals.requested:
         print(f'  stopped by {signals.name}: every node stopped, the bag is closed; '
               f'p3at report {bag_dir} writes its report')
         return signals.exit_status
+    if 'recorder' not in args.only:
+        return status  # nothing recorded here: the recording host reports
     if status == 0 and not args.no_report:
         try:
             with signals.interruptible():

@@ -4,13 +4,15 @@
 Two robots, each in its namespace with its own estimator and controller: one on the paper's
 circle, one on a circle of its own 6 m away (they should never meet).  The plants list each
 other (``world.peers``, set by the launch); one recorder at the root; a report per robot and
-the fleet's (pairs, robot collisions, one figure).
+the fleet's (pairs, robot collisions, one figure).  And one robot in two launches of
+``--only`` (the plant, the rest), as on the robot's computer and a base station.
 """
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
+import signal
 import subprocess
 import sys
 
@@ -79,3 +81,23 @@ def test_a_bad_fleet_file_is_refused_before_anything_starts(tmp_path):
     assert result.returncode == 2 and "['r1'] are given more than once" in result.stderr
     result = _launch(tmp_path / 'run2', '--fleet', str(fleet), '--namespace', 'x')
     assert result.returncode == 2 and 'exclude each other' in result.stderr
+
+
+def test_one_robot_started_in_two_parts_as_on_two_hosts(tmp_path):
+    # The robot's computer runs the plant; the base station the rest, and records.
+    robot = subprocess.Popen([sys.executable, '-m', 'p3at_nmpc.app.cli', 'launch', '--only',
+                              'plant', '--duration', '120', '--out', str(tmp_path / 'robot')],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        base = _launch(tmp_path / 'base', '--only', 'estimator,controller,recorder',
+                       '--estimator', 'ekf', '--duration', '15')
+    finally:
+        robot.send_signal(signal.SIGINT)
+        output, _ = robot.communicate(timeout=60)
+    assert base.returncode == 0, base.stdout + base.stderr
+    metrics = json.loads((tmp_path / 'base' / 'metrics.json').read_text())
+    assert metrics['collisions'] == 0 and metrics['tracking_rms_m'] < 0.5, metrics
+    assert robot.returncode == 130, output  # stopped by SIGINT, as the module says
+    assert not (tmp_path / 'robot' / 'bag').exists() and 'every node is up' in output
+    assert sorted(p.name for p in (tmp_path / 'robot' / 'logs').glob('*.log')) == [
+        '00_plant_node.log']
