@@ -17,8 +17,10 @@ the reproduction of the paper (``docs/background.md``):
 - *localisation*: the estimate's error ``x_hat - x_true`` after the transient; NEES
   ``e^T P^-1 e`` over the samples whose covariance is positive definite (3 when consistent);
 - *clearance* and *collisions*: over the whole run, transient included;
-- *compute time*: the controller's per-step solve time over the samples that report one (a
-  bag may hold fewer than one per step); a deadline miss is a solve longer than dt;
+- *compute time*: the controller's compute time over every control step of the run
+  (:attr:`~p3at_nmpc.evaluation.run_log.SimResult.step_time`); a run without them (a bag
+  recorded before ``controller/compute_time``) falls back to the samples that report one
+  (the 1 Hz diagnostics); a deadline miss is a step longer than dt;
 - *fallback steps*: the samples on which the controller followed its shifted previous plan
   (a nonzero ``fallback_steps`` counter), among the samples that report it;
 - *stalled*: after the transient, the true speed (displacement per sample) stays below
@@ -195,7 +197,8 @@ def compute_metrics(run: SimResult, world: World = World(), *, transient: float 
     estimated = after & np.all(np.isfinite(loc), axis=1)
     nees = _nees(loc[estimated], run.P[estimated])
     loc = loc[estimated]
-    solve = run.solve_time[np.isfinite(run.solve_time)]
+    solve = run.step_time if run.step_time.size else run.solve_time
+    solve = solve[np.isfinite(solve)]
     timing = timing_stats(solve)
     update = timing_stats(run.update_time[np.isfinite(run.update_time)])
     slack = run.max_slack[np.isfinite(run.max_slack)]

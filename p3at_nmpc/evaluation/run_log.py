@@ -9,7 +9,8 @@ the metrics of a simulated run and of a recorded one are computed the same way:
 - ``truth``: the plant's samples (time ``t_k``, true pose); sample ``k`` covers
   ``[t_k, t_k+1)`` (the last one ``dt`` long, dt the median spacing);
 - ``estimates`` (stamped with their sample), ``commands`` and controller ``steps`` (compute
-  time, slack, fallback, status), estimator ``updates`` (update time): the estimate and the
+  time, slack, fallback, status; a bag has them from the 1 Hz diagnostics), estimator
+  ``updates`` (update time): the estimate and the
   command of sample ``k`` are held from the latest one before ``t_k+1`` (a zero-order hold
   evaluated at the end of the sample: the estimate of ``t_k`` and the command computed from
   it arrive within the sample when the loop's latency is below dt); a step or an update is
@@ -18,6 +19,9 @@ the metrics of a simulated run and of a recorded one are computed the same way:
 - ``references``: the controller's nominal reference at its ticks, interpolated at the
   samples (the controller's timer is not in phase with the plant's samples; holding the
   latest reference would pair a true pose with a reference up to one period older);
+- ``compute``: the compute time of every control step (a bag: ``controller/compute_time``),
+  kept per step (:attr:`SimResult.step_t`, :attr:`SimResult.step_time`), not per sample: two
+  steps that fall into one sample (the timer's jitter) are both kept;
 - ``clearances``: each sample's least clearance over the integration steps when known (the
   simulation), else the true pose's, sharpened by the plant's running minimum
   (``plant_minima``: where it drops between two reports, the sample of that interval
@@ -60,6 +64,10 @@ class SimResult:
     fallback_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     collisions: int = 0
     start: float = 0.0  # [s] the first sample's time on the run's clock
+    #: Every control step of the run (those between its first and last reference): its time
+    #: [s] on the clock of ``t`` and its compute time [s]; empty when none was recorded.
+    step_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    step_time: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def tracking_error(self) -> np.ndarray:
         """Distance [m] between the true position and the reference position, per sample."""
@@ -105,6 +113,7 @@ class RunLog:
         self.references = _Stream()  # [xr, yr, thr, vr, wr]
         self.steps = _Stream()  # (solve time [s], max slack, fallback steps, status)
         self.updates = _Stream()  # update time [s]
+        self.compute = _Stream()  # every control step's compute time [s]
         self.plant_minima = _Stream()  # the plant's running minimum clearance [m]
         self.collisions: int | None = None
 
@@ -149,12 +158,23 @@ class RunLog:
                       int(np.count_nonzero(inside[1:] & ~inside[:-1])))
         covered = np.flatnonzero(covered)
         run = slice(int(covered[0]), int(covered[-1]) + 1) if covered.size else slice(0, n)
+        origin = float(stamps[run][0])
+        step_t, step_time = self._steps(origin)
         return SimResult(
             t=stamps[run] - stamps[run][0], x_true=x_true[run], x_hat=x_hat[run], P=P[run],
             u=u[run], reference=reference[run], solve_time=solve_time[run],
             update_time=update_time[run], clearance=gaps[run], status=status[run],
             max_slack=max_slack[run], fallback_steps=fallback[run], collisions=collisions,
-            start=float(stamps[run][0]))
+            start=origin, step_t=step_t, step_time=step_time)
+
+    def _steps(self, origin: float) -> tuple[np.ndarray, np.ndarray]:
+        """Return the control steps between the first and last reference, from ``origin``."""
+        times, values = self.compute.ordered()
+        references = self.references.times
+        if len(times) and references:
+            keep = (times >= min(references)) & (times <= max(references))
+            times, values = times[keep], [v for v, k in zip(values, keep) if k]
+        return times - origin, np.asarray(values, dtype=float).reshape(len(times))
 
     def _clearance(self, x_true: np.ndarray, stamps: np.ndarray, ends: np.ndarray,
                    obstacles: Sequence[Obstacle]) -> np.ndarray:

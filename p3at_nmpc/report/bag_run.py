@@ -13,6 +13,8 @@ Topics (docs/design.md section 4, relative to ``namespace`` except ``/diagnostic
 - ``cmd_vel`` (Twist or TwistStamped): the command;
 - ``reference/current``: the nominal reference pose, ``vr`` (twist.linear.x) and ``wr``
   (twist.angular.z);
+- ``controller/compute_time`` (``std_msgs/Float64``, seconds): every control step's compute
+  time (Fig. 7); a bag without it has only the diagnostics' one step a second;
 - ``/diagnostics``: per-step figures of the node statuses, recognised by their keys
   (``solve_time_ms``: a controller; ``update_time_ms``: an estimator; ``min_clearance_m``:
   the plant's running minimum over every integration step), so that any controller or
@@ -49,6 +51,7 @@ TOPICS = {
     'estimate': 'odometry/filtered',
     'command': 'cmd_vel',
     'reference': 'reference/current',
+    'compute': 'controller/compute_time',
     'markers': 'world/markers',
     'diagnostics': '/diagnostics',
 }
@@ -166,7 +169,8 @@ def read_run(bag_dir: str | os.PathLike[str], namespace: str = '',
     clock = _Clock(log, stamps)
     stamps, truth_msgs = _timed(truth, clock)
     timed = {key: _timed(messages.get(names[key], []), clock)
-             for key in ('estimate', 'command', 'reference', 'diagnostics', 'markers')}
+             for key in ('estimate', 'command', 'reference', 'compute', 'diagnostics',
+                         'markers')}
 
     epoch = int(stamps[0])
 
@@ -187,6 +191,9 @@ def read_run(bag_dir: str | os.PathLike[str], namespace: str = '',
     times, msgs = timed['reference']
     for t, m in zip(seconds(times), msgs):
         log.references.add(t, _pose(m) + [m.twist.twist.linear.x, m.twist.twist.angular.z])
+    times, msgs = timed['compute']
+    for t, m in zip(seconds(times), msgs):
+        log.compute.add(t, m.data)
     world = _world(*timed['markers'], epsilon)
     reported: dict[str, dict[str, str]] = {}
     times, msgs = timed['diagnostics']

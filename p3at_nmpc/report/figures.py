@@ -142,18 +142,25 @@ def _robust_limit(error: np.ndarray, band: np.ndarray) -> float:
 
 
 def compute_time_figure(run: SimResult, title: str = '') -> Figure:
-    """Return the controller's and estimator's time per step, log scale, with dt (Fig. 7)."""
+    """
+    Return the controller's and estimator's time per step, log scale, with dt (Fig. 7).
+
+    The controller's every step when the run has them (``step_time``), else the samples
+    that report one.
+    """
     fig, axes = _figure(7.5, 4.0)
     ax = axes[0, 0]
     shown = False
-    for series, label, color in ((run.solve_time, 'controller', 'C0'),
-                                 (run.update_time, 'estimator', 'C2')):
+    controller = ((run.step_t, run.step_time, 'controller', 'steps') if run.step_time.size
+                  else (run.t, run.solve_time, 'controller', 'samples'))
+    for t, series, label, unit, color in (
+            (*controller, 'C0'), (run.t, run.update_time, 'estimator', 'samples', 'C2')):
         have = np.isfinite(series) & (series > 0.0)
         if not have.any():
             continue
         sparse = have.sum() < 0.5 * len(series)
-        ax.plot(run.t[have], 1e3 * series[have], '.' if sparse else '-', color=color, lw=0.8,
-                ms=3, label=f'{label} ({int(have.sum())} of {len(series)} steps)')
+        ax.plot(t[have], 1e3 * series[have], '.' if sparse else '-', color=color, lw=0.8,
+                ms=3, label=f'{label} ({int(have.sum())} of {len(series)} {unit})')
         shown = True
     if len(run.t) > 1:
         dt = float(np.median(np.diff(run.t)))
@@ -201,7 +208,7 @@ def write_report(run: SimResult, out_dir: str | os.PathLike[str], title: str,
 
 def _metrics_markdown(title: str, metrics: Metrics, transient: float) -> str:
     notes = (f'Errors over t >= {transient:g} s; compute time over {metrics.compute_samples} '
-             f'of {metrics.samples} steps.')
+             f'control steps ({metrics.samples} samples).')
     table = markdown_table({title: metrics}, columns=ALL_COLUMNS, transpose=True)
     return f'# {title}\n\n{notes}\n\n{table}\n\n' + '\n'.join(
         f'![{name[:-4]}]({name})' for name in FIGURES)

@@ -10,6 +10,9 @@ control period ``dt`` calls the loop's tick and publishes
 - ``reference/current``: the nominal reference pose and ``vr, wr`` at this step (Odometry);
 - ``reference/path``: the whole nominal reference (Path, transient local), once at start;
 - ``controller/predicted_path``: the controller's predicted poses (NMPC only);
+- ``controller/compute_time``: ``std_msgs/Float64``, the step's compute time [s], at every
+  step the controller computed (not the ticks the loop held), so that a bag has every step
+  (Fig. 7), not only the one a second of the diagnostics;
 - ``/diagnostics`` every second (via :class:`~.node_base.ConfiguredNode`), and at once when
   the loop's status rises to ERROR.
 
@@ -49,7 +52,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import LaserScan
-from std_msgs.msg import Bool
+from std_msgs.msg import Bool, Float64
 from visualization_msgs.msg import MarkerArray
 
 from .conversions import (MessageError, odometry_msg, path_msg, pose_from_odometry,
@@ -117,6 +120,8 @@ class ControllerNode(ConfiguredNode):
         self._path_pub = self.create_publisher(Path, 'reference/path', LATCHED)
         self._predicted_pub = (self.create_publisher(Path, 'controller/predicted_path',
                                                      RELIABLE) if predicted_path else None)
+        self._compute_pub = self.create_publisher(Float64, 'controller/compute_time', RELIABLE)
+        self._compute_msg = Float64()  # reused: no allocation per step
         self._publish_reference_path()
         if self.loop.follower is not None:
             self._max_poses = loop.path_max_poses
@@ -197,6 +202,9 @@ class ControllerNode(ConfiguredNode):
         tick = self.loop.tick(now.nanoseconds * 1e-9)
         stamp = now.to_msg()
         self._cmd_pub.publish(twist_msg(tick.u[0], tick.u[1], self._stamped, stamp))
+        if tick.info is not None:
+            self._compute_msg.data = float(tick.info.solve_time)
+            self._compute_pub.publish(self._compute_msg)
         if tick.alarm:
             self._publish_status(periodic=False)  # an error goes out at once
         ref = tick.reference

@@ -9,6 +9,8 @@ from pathlib import Path
 import subprocess
 import sys
 
+from p3at_nmpc.report.bag_run import read_run
+from p3at_nmpc.report.figures import compute_time_figure
 import pytest
 import yaml
 
@@ -60,6 +62,13 @@ def test_launch_records_reports_and_leaves_nothing_behind(tmp_path, estimator, c
     for figure in ('trajectory.png', 'controls.png', 'localisation.png', 'compute_time.png'):
         assert (out / figure).stat().st_size > 1000, figure
     metrics = json.loads((out / 'metrics.json').read_text())
+    # every control step's compute time is in the bag (one per reference/current, both sent
+    # at every step the controller computed), and the report's Fig. 7 counts them all
+    steps = topics['/controller/compute_time']
+    assert steps == topics['/reference/current'] and steps > 200, topics
+    assert metrics['compute_samples'] == steps
+    lines = compute_time_figure(read_run(out / 'bag').run).axes[0].get_lines()
+    assert f'controller ({steps} of {steps} steps)' in [line.get_label() for line in lines]
     assert metrics['collisions'] == 0
     assert metrics['path_rms_m'] < path_bound, metrics
     assert metrics['free_space_rms_m'] < free_bound, metrics

@@ -47,7 +47,8 @@ def synthetic_run(n: int = 200, seed: int = 3) -> SimResult:
         update_time=rng.uniform(1e-5, 1e-4, n),
         clearance=clearance(x_true[:, :2], WORLD.obstacles),
         status=[rng.choice(['ok', 'fallback']) for _ in range(n)],
-        max_slack=rng.uniform(0.0, 0.01, n), fallback_steps=rng.integers(0, 3, n), collisions=0)
+        max_slack=rng.uniform(0.0, 0.01, n), fallback_steps=rng.integers(0, 3, n), collisions=0,
+        step_t=t.copy(), step_time=rng.uniform(2e-4, 3e-3, n))
 
 
 def stamp(ns: int):
@@ -119,7 +120,7 @@ def write_bag(path, run: SimResult, world: World = WORLD, namespace: str = '',
               stamped: bool = False, every: int = 1, reference_from: int = 0,
               others: bool = False, dip: tuple[int, float] | None = None,
               reference_phase: float = 0.0, later_markers: tuple = (),
-              clock_rate: float = 1.0) -> None:
+              clock_rate: float = 1.0, steps: bool = True) -> None:
     """
     Record ``run`` as the nodes publish it.
 
@@ -129,7 +130,8 @@ def write_bag(path, run: SimResult, world: World = WORLD, namespace: str = '',
     ``reference_phase``: the controller's timer runs this many seconds after each sample (the
     reference it publishes is the synthetic run's circle at that time); ``later_markers``:
     a second marker array, sent after the last sample; ``clock_rate``: simulated seconds per
-    second of the recorder's clock (the log times).
+    second of the recorder's clock (the log times); ``steps``: record ``controller/compute_time``
+    at every step (``run.step_t``, ``run.step_time``), else only the diagnostics' figures.
     """
     prefix = f'/{namespace}' if namespace else ''
     cmd_type = 'geometry_msgs/msg/TwistStamped' if stamped else 'geometry_msgs/msg/Twist'
@@ -138,6 +140,7 @@ def write_bag(path, run: SimResult, world: World = WORLD, namespace: str = '',
              f'{prefix}/reference/current': 'nav_msgs/msg/Odometry',
              f'{prefix}/cmd_vel': cmd_type,
              f'{prefix}/world/markers': 'visualization_msgs/msg/MarkerArray',
+             f'{prefix}/controller/compute_time': 'std_msgs/msg/Float64',
              '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray'}
     records = []  # (log time, topic, message)
     markers = [marker('', 0, 0, 0.0, 0.0, 1.0, action=3)]
@@ -146,6 +149,11 @@ def write_bag(path, run: SimResult, world: World = WORLD, namespace: str = '',
     markers += [marker('landmarks', i, 1, x, y, 0.2) for i, (x, y) in enumerate(world.landmarks)]
     records.append((T0, f'{prefix}/world/markers',
                     T['visualization_msgs/msg/MarkerArray'](markers=markers)))
+    for t, seconds in zip(run.step_t if steps else (), run.step_time):
+        # no header: its log time, 1 ms after the step as the ground truth's is after its
+        # stamp, maps onto the step's time
+        records.append((T0 + int(round(t * 1e9)) + 1 * MS, f'{prefix}/controller/compute_time',
+                        T['std_msgs/msg/Float64'](data=seconds)))
     lowest = math.inf
     for k, t in enumerate(run.t):
         ns = T0 + int(round(t * 1e9))
@@ -197,7 +205,7 @@ def write_bag(path, run: SimResult, world: World = WORLD, namespace: str = '',
 def assert_same_run(rebuilt: SimResult, run: SimResult) -> None:
     """Assert that every per-sample value of two runs agrees (to rounding)."""
     for name in ('t', 'x_true', 'x_hat', 'P', 'u', 'reference', 'solve_time', 'update_time',
-                 'clearance', 'max_slack'):
+                 'clearance', 'max_slack', 'step_t', 'step_time'):
         np.testing.assert_allclose(getattr(rebuilt, name), getattr(run, name), rtol=1e-12,
                                    atol=1e-12, err_msg=name)
     np.testing.assert_array_equal(rebuilt.fallback_steps, run.fallback_steps)

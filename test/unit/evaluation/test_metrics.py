@@ -141,6 +141,16 @@ def test_clearance_collisions_compute_time_and_fallbacks():
     assert compute_metrics(run, World()).min_clearance_m == -0.02
 
 
+def test_compute_figures_take_every_step_when_the_run_has_them():
+    run = synthetic_run()
+    run.step_t = np.arange(450) * 0.09  # more steps than samples (a fast timer)
+    run.step_time = np.full(450, 1e-3)
+    run.step_time[7] = 0.15
+    m = compute_metrics(run)
+    assert m.compute_samples == 450 and m.compute_max_ms == pytest.approx(150.0)
+    assert m.deadline_misses == 1
+
+
 def test_to_dict_is_strict_json():
     m = compute_metrics(synthetic_run(duration=5.0))  # all samples in the transient
     d = m.to_dict()

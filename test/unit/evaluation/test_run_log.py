@@ -83,6 +83,20 @@ def test_the_run_is_what_the_references_span_and_counts_from_its_first_sample():
     np.testing.assert_allclose(run.reference[:, 0], [3.0, 4.0, 5.0, 6.0, 7.0])  # linear
 
 
+def test_every_step_is_kept_two_in_one_sample_too_within_the_references_span():
+    log = _log(references=False)
+    for t in (0.32, 0.72):  # the controller's steps ran from 0.32 s to 0.72 s
+        log.references.add(t, [10 * t, 0.0, 0.0, 0.5, 0.0])
+    for t, seconds in ((0.1, 9.0), (0.32, 1e-3), (0.41, 2e-3), (0.49, 3e-3), (0.72, 4e-3),
+                       (0.9, 9.0)):
+        log.compute.add(t, seconds)  # 0.41 and 0.49 fall into one sample: both are kept
+    run = log.samples()
+    assert run.start == pytest.approx(0.4)  # the first sample the references cover
+    np.testing.assert_allclose(run.step_t, [-0.08, 0.01, 0.09, 0.32], atol=1e-12)
+    np.testing.assert_array_equal(run.step_time, [1e-3, 2e-3, 3e-3, 4e-3])
+    assert RunLog.samples(_log()).step_time.shape == (0,)  # none recorded
+
+
 def test_references_are_interpolated_at_the_samples_headings_across_the_cut():
     log = _log(references=False)
     log.references.add(-0.05, [0.0, 0.0, math.pi - 0.1, 0.5, 0.0])

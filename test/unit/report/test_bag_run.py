@@ -27,7 +27,8 @@ def test_bag_rebuilds_the_run_exactly(tmp_path):
 
 def test_namespaced_stamped_bag_with_sparse_diagnostics(tmp_path):
     run = synthetic_run()
-    write_bag(tmp_path / 'bag', run, namespace='robot1', stamped=True, every=5, others=True)
+    write_bag(tmp_path / 'bag', run, namespace='robot1', stamped=True, every=5, others=True,
+              steps=False)  # recorded before controller/compute_time
     recorded = read_run(tmp_path / 'bag', namespace='/robot1')
     rebuilt = recorded.run
     for name in ('x_true', 'x_hat', 'P', 'u', 'reference', 'clearance'):
@@ -39,7 +40,7 @@ def test_namespaced_stamped_bag_with_sparse_diagnostics(tmp_path):
     assert np.isnan(rebuilt.solve_time[~reported]).all()
     assert rebuilt.status[1] == '' and 'other' not in rebuilt.status
     metrics = compute_metrics(rebuilt, recorded.world)
-    assert metrics.compute_samples == len(run.t) // 5
+    assert rebuilt.step_time.size == 0 and metrics.compute_samples == len(run.t) // 5
     with pytest.raises(BagReadError, match='robot3/ground_truth/odom'):
         read_run(tmp_path / 'bag', namespace='robot3')
 

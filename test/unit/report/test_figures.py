@@ -96,22 +96,34 @@ def test_the_localisation_axes_show_the_errors_not_the_prior_s_wide_band():
 
 def test_compute_times_are_drawn_in_milliseconds_on_a_log_scale_with_the_period():
     run = synthetic_run(n=100)
+    run.step_t = run.step_time = np.zeros(0)  # a bag recorded before controller/compute_time
     run.update_time[:] = np.nan
     run.update_time[::10] = 2e-5  # a bag with a tenth of the estimator's updates
     ax = compute_time_figure(run).axes[0]
     assert ax.get_yscale() == 'log'
     lines = {line.get_label(): line for line in ax.get_lines()}
-    controller = lines['controller (100 of 100 steps)']
+    controller = lines['controller (100 of 100 samples)']
     np.testing.assert_allclose(controller.get_ydata(), 1e3 * run.solve_time)
-    estimator = lines['estimator (10 of 100 steps)']
+    estimator = lines['estimator (10 of 100 samples)']
     assert estimator.get_linestyle() == 'None' and estimator.get_marker() == '.'
     (period,) = [line for label, line in lines.items() if label.startswith('sample period')]
     assert period.get_ydata()[0] == pytest.approx(100.0)  # dt = 0.1 s
 
 
+def test_the_controller_s_every_step_is_drawn_when_the_run_has_them():
+    run = synthetic_run(n=100)
+    run.step_t = np.arange(103) * 0.097
+    run.step_time = np.linspace(1e-4, 1e-3, 103)
+    lines = {line.get_label(): line for line in compute_time_figure(run).axes[0].get_lines()}
+    controller = lines['controller (103 of 103 steps)']
+    np.testing.assert_allclose(controller.get_xdata(), run.step_t)
+    np.testing.assert_allclose(controller.get_ydata(), 1e3 * run.step_time)
+
+
 def test_a_run_without_compute_times_says_so_on_a_linear_axis():
     run = synthetic_run(n=20)
     run.solve_time[:] = np.nan
+    run.step_t = run.step_time = np.zeros(0)
     run.update_time[:] = 0.0  # zero is not a time a log axis can show
     ax = compute_time_figure(run).axes[0]
     assert ax.get_yscale() == 'linear'

@@ -17,7 +17,7 @@ def test_report_bag_end_to_end(tmp_path):
     run = synthetic_run()
     write_bag(tmp_path / 'bag', run, every=10)
     values = report_bag(tmp_path / 'bag', tmp_path / 'out')
-    assert values['compute_samples'] == 20
+    assert values['compute_samples'] == 200  # every step, not the diagnostics' 20
     assert values['tracking_rms_m'] == compute_metrics(run).tracking_rms_m
     # the world comes from the bag's markers: its obstacle sets the free-space samples
     assert values['free_space_rms_m'] == compute_metrics(run, WORLD).free_space_rms_m
