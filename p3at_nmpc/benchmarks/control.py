@@ -15,8 +15,14 @@ barrier parameter, the ratio's reference; and with its default options) and by f
 (:mod:`p3at_nmpc.control.converged`), and
 do-mpc 5 (its default collocation and ipopt; a benchmark-only extra, measured only when
 ``do_mpc`` imports).  A step is the whole ``compute()`` call, Python included, timed with
-``time.perf_counter``; one untimed call warms each setup up and the garbage collector is
-paused during the timed loop.  Figures per setup: ``mean_ms, p50_ms, p99_ms, max_ms``,
+``time.perf_counter``; one untimed call warms each setup up, and the garbage collector runs
+as it does in a node (pausing it hid its collections from the figures).
+
+Two ways of running a setup: *back to back* (every setup above: the steps follow each other
+at once, the caches hot) and *paced* (:data:`PACED`: one step per :data:`PACE` = 0.1 s, the
+node's control period, the process asleep between, as in ``nmpc_node``; the sleep is outside
+the timed call).  The paced row's ``x_back_to_back`` is its mean over its back-to-back
+setup's, measured in the same run.  Figures per setup: ``mean_ms, p50_ms, p99_ms, max_ms``,
 ``speedup_vs_ipopt`` (ipopt's mean over this mean), ``rms_m`` (tracking RMS for t >= 10 s)
 and ``rms_vs_ipopt`` (this RMS over ipopt's).
 """
@@ -24,6 +30,8 @@ and ``rms_vs_ipopt`` (this RMS over ipopt's).
 from __future__ import annotations
 
 import gc
+import time
+from typing import Any
 
 import numpy as np
 
@@ -53,6 +61,32 @@ SETUPS = {
 #: Samples before this time [s] are the transient from the initial offset.
 TRANSIENT = 10.0
 
+#: The paced setups: name -> the back-to-back setup they run one step per PACE.
+PACED = {'rti codegen (4 slots), paced 10 Hz': 'rti codegen (4 slots)'}
+#: The paced setups' period [s]: the node's control period.
+PACE = 0.1
+
+
+class Paced:
+    """A controller whose ``compute`` waits for the next period of the wall clock first."""
+
+    def __init__(self, controller: Any, period: float) -> None:
+        """Run ``controller`` (every other attribute is its own) once per ``period`` [s]."""
+        self.controller = controller
+        self.period = period
+        self._next: float | None = None
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.controller, name)
+
+    def compute(self, x_hat: np.ndarray, t: float) -> tuple[np.ndarray, ControlInfo]:
+        """Sleep until the next period starts, then run the step; the sleep is not timed."""
+        now = time.perf_counter()
+        if self._next is not None and self._next > now:
+            time.sleep(self._next - now)
+        self._next = max(now, self._next or now) + self.period
+        return self.controller.compute(x_hat, t)
+
 
 def paper_problem() -> tuple[SharedConfig, NmpcConfig]:
     """Return the shared world and the NMPC settings of the paper's real-robot experiment."""
@@ -68,12 +102,8 @@ def _measure(shared: SharedConfig, controller, steps: int) -> dict[str, float]:
     controller.compute(np.array(shared.initial_pose), 0.0)
     controller.reset()
     gc.collect()
-    gc.disable()
-    try:
-        result = Simulation(shared, controller, duration=steps * shared.dt).run()
-    finally:
-        gc.enable()
-    figures = timing_stats(result.solve_time)
+    result = Simulation(shared, controller, duration=steps * shared.dt).run()
+    figures = timing_stats(result.step_time)
     error = result.tracking_error()[result.after(TRANSIENT)]
     figures['rms_m'] = float(np.sqrt(np.mean(error ** 2)))
     figures['collisions'] = result.collisions
@@ -86,13 +116,20 @@ def run(quick: bool = False) -> dict[str, dict[str, float]]:
     steps = 60 if quick else 400
     shared, base = paper_problem()
     results: dict[str, dict[str, float]] = {}
+    row: dict[str, str] = {}  # setup -> its row (renamed where no compiler is found)
     for name, (overrides, options) in SETUPS.items():
         config = NmpcConfig(**{**base.__dict__, **overrides})
         controller = NmpcController.from_shared(config, shared, solver_options=options)
+        row[name] = name
         if overrides.get('solver', 'rti') == 'rti' and config.codegen and \
                 controller.backend != 'codegen':
-            name = name.replace('codegen', 'vm (no compiler)')
-        results[name] = _measure(shared, controller, steps)
+            row[name] = name.replace('codegen', 'vm (no compiler)')
+        results[row[name]] = _measure(shared, controller, steps)
+    for name, back_to_back in PACED.items():
+        config = NmpcConfig(**{**base.__dict__, **SETUPS[back_to_back][0]})
+        controller = Paced(NmpcController.from_shared(config, shared), PACE)
+        figures = results[name] = _measure(shared, controller, steps)
+        figures['x_back_to_back'] = figures['mean_ms'] / results[row[back_to_back]]['mean_ms']
     dompc = _dompc_controller(shared, base)
     if dompc is not None:
         results['do-mpc default (collocation, ipopt)'] = _measure(shared, dompc, steps)

@@ -7,10 +7,12 @@ measured run (with the DFL law, which builds in no time) are checked on every ru
 """
 
 import math
+import time
 
 import numpy as np
 from p3at_nmpc.benchmarks import control
-from p3at_nmpc.benchmarks.control import paper_problem, run, SETUPS, TRANSIENT
+from p3at_nmpc.benchmarks.control import (PACE, PACED, Paced, paper_problem, run, SETUPS,
+                                          TRANSIENT)
 from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.control.dfl import DflConfig, DflController
 from p3at_nmpc.control.nmpc import NmpcConfig
@@ -54,15 +56,32 @@ def test_a_measured_run_reports_its_timing_tracking_and_failures():
                       duration=steps * shared.dt).run()  # the same seed: the same run
     error = twin.tracking_error()[twin.t >= TRANSIENT]
     assert figures['rms_m'] == pytest.approx(math.sqrt(np.mean(error ** 2)), rel=1e-9)
-    assert figures['n'] == len(twin.t) and figures['collisions'] == twin.collisions
+    assert figures['n'] == len(twin.step_time) and figures['collisions'] == twin.collisions
     assert figures['failed_steps'] == sum(s != 'ok' for s in twin.status)
     assert 0.0 < figures['p50_ms'] <= figures['p99_ms'] <= figures['max_ms']
+
+
+def test_a_paced_controller_computes_once_per_period_and_the_wait_is_not_timed():
+    shared = SharedConfig(dt=0.25)
+    dfl = DflController.from_shared(DflConfig(), shared)
+    paced = Paced(dfl, 0.05)
+    assert paced.trajectory is dfl.trajectory  # everything else is the controller's
+    start = time.perf_counter()
+    infos = [paced.compute(np.array(shared.initial_pose), 0.25 * k)[1] for k in range(6)]
+    assert time.perf_counter() - start >= 5 * 0.05 - 1e-3  # five waits for the period
+    assert max(info.solve_time for info in infos) < 0.05  # none of them timed
+    assert PACED and all(name in SETUPS and 'rti' in name for name in PACED.values())
+    assert PACE == 0.1  # the node's control period
 
 
 @pytest.mark.slow
 def test_the_quick_run_measures_every_setup_and_they_track_alike():
     results = run(quick=True)
     assert set(SETUPS) - {'rti codegen (1 slot)', 'rti codegen (4 slots)'} <= set(results)
+    assert set(PACED) <= set(results)
+    for name, back_to_back in PACED.items():
+        assert results[name]['x_back_to_back'] == pytest.approx(
+            results[name]['mean_ms'] / results[back_to_back]['mean_ms'])
     ipopt = results['ipopt converged']
     assert ipopt['speedup_vs_ipopt'] == 1.0 and ipopt['rms_vs_ipopt'] == 1.0
     for name, figures in results.items():
