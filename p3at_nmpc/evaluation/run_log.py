@@ -64,8 +64,8 @@ class SimResult:
     fallback_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     collisions: int = 0
     start: float = 0.0  # [s] the first sample's time on the run's clock
-    #: Every control step of the run (those between its first and last reference): its time
-    #: [s] on the clock of ``t`` and its compute time [s]; empty when none was recorded.
+    #: Every control step of the run (a controller computes only while its run lasts): its
+    #: time [s] on the clock of ``t`` and its compute time [s]; empty when none was recorded.
     step_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     step_time: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
@@ -159,22 +159,15 @@ class RunLog:
         covered = np.flatnonzero(covered)
         run = slice(int(covered[0]), int(covered[-1]) + 1) if covered.size else slice(0, n)
         origin = float(stamps[run][0])
-        step_t, step_time = self._steps(origin)
+        step_t, step_time = self.compute.ordered()
         return SimResult(
             t=stamps[run] - stamps[run][0], x_true=x_true[run], x_hat=x_hat[run], P=P[run],
             u=u[run], reference=reference[run], solve_time=solve_time[run],
             update_time=update_time[run], clearance=gaps[run], status=status[run],
             max_slack=max_slack[run], fallback_steps=fallback[run], collisions=collisions,
-            start=origin, step_t=step_t, step_time=step_time)
+            start=origin, step_t=step_t - origin,
+            step_time=np.asarray(step_time, dtype=float).reshape(len(step_t)))
 
-    def _steps(self, origin: float) -> tuple[np.ndarray, np.ndarray]:
-        """Return the control steps between the first and last reference, from ``origin``."""
-        times, values = self.compute.ordered()
-        references = self.references.times
-        if len(times) and references:
-            keep = (times >= min(references)) & (times <= max(references))
-            times, values = times[keep], [v for v, k in zip(values, keep) if k]
-        return times - origin, np.asarray(values, dtype=float).reshape(len(times))
 
     def _clearance(self, x_true: np.ndarray, stamps: np.ndarray, ends: np.ndarray,
                    obstacles: Sequence[Obstacle]) -> np.ndarray:

@@ -83,12 +83,11 @@ def test_the_run_is_what_the_references_span_and_counts_from_its_first_sample():
     np.testing.assert_allclose(run.reference[:, 0], [3.0, 4.0, 5.0, 6.0, 7.0])  # linear
 
 
-def test_every_step_is_kept_two_in_one_sample_too_within_the_references_span():
+def test_every_step_is_kept_two_in_one_sample_too_on_the_run_s_clock():
     log = _log(references=False)
     for t in (0.32, 0.72):  # the controller's steps ran from 0.32 s to 0.72 s
         log.references.add(t, [10 * t, 0.0, 0.0, 0.5, 0.0])
-    for t, seconds in ((0.1, 9.0), (0.32, 1e-3), (0.41, 2e-3), (0.49, 3e-3), (0.72, 4e-3),
-                       (0.9, 9.0)):
+    for t, seconds in ((0.72, 4e-3), (0.32, 1e-3), (0.41, 2e-3), (0.49, 3e-3)):
         log.compute.add(t, seconds)  # 0.41 and 0.49 fall into one sample: both are kept
     run = log.samples()
     assert run.start == pytest.approx(0.4)  # the first sample the references cover
