@@ -9,6 +9,14 @@ differ only through the controls).  Runs are spread over worker processes; the f
 case are reduced to :class:`~p3at_nmpc.evaluation.metrics.Metrics` in the worker, and the
 mean with its 95 % confidence interval over seeds is reported per case.
 
+Paired differences.  A case's interval over seeds holds the noise's spread, which is common
+to the cases of a seed; the difference of two cases seed by seed (common random numbers)
+does not.  So every comparison also gives, for each pair of cases that differ in one part
+(the estimator or the controller: :func:`default_pairs`), the per-seed difference ``b - a``
+of each figure of :data:`PAIRED_COLUMNS` with its 95 % interval (t), and says ``no
+difference`` when the interval holds zero (:class:`Paired`).  The NEES of each case is
+tested against its chi-square bounds (:mod:`.nees`).
+
 A scenario is data: a name, a description and parameter overrides keyed by node name
 (``'/**'`` for the shared parameters every node reads, ``'p3at_sim'`` for the transport model)
 over the parameter file, normally ``config/p3at.yaml``.  An override must name a parameter
@@ -25,14 +33,16 @@ from __future__ import annotations
 import argparse
 from concurrent.futures import as_completed, ProcessPoolExecutor
 from dataclasses import dataclass
+import math
 import os
 from pathlib import Path
 import sys
 import time
 from typing import Any, Callable, Mapping, Sequence, TextIO
 
-from .metrics import (compute_metrics, DEFAULT_COLUMNS, markdown_table, Metrics, summarise,
-                      Summary, World)
+from .metrics import (column_label, compute_metrics, DEFAULT_COLUMNS, format_value, interval,
+                      markdown_table, Metrics, summarise, Summary, World)
+from .nees import nees_test, NeesTest
 from .run_log import SimResult
 from .scenarios import Scenario, SCENARIOS
 from ..app.output import output_dir
@@ -44,7 +54,7 @@ from ..loop.simulation import Simulation
 from ..report.figures import comparison_figure, write_json, write_report
 
 __all__ = ['Case', 'PAPER_CASES', 'Scenario', 'SCENARIOS', 'node_values', 'system_builder',
-           'Comparison',
+           'Comparison', 'Paired', 'paired', 'default_pairs', 'PAIRED_COLUMNS',
            'run_comparison', 'write_comparison', 'Progress', 'add_arguments', 'run']
 
 _SHARED_NAMES = frozenset(s.ros_name for s in param_specs(SharedConfig))
@@ -62,6 +72,41 @@ class Case:
 #: The paper's four cases, in its order (section IV.B).
 PAPER_CASES = (Case('EKF-DFL', 'ekf', 'dfl'), Case('MHE-DFL', 'mhe', 'dfl'),
                Case('MHE-NMPC', 'mhe', 'nmpc'), Case('EKF-NMPC', 'ekf', 'nmpc'))
+
+
+#: The figures whose per-seed differences every comparison gives.
+PAIRED_COLUMNS = ('tracking_rms_m', 'path_rms_m', 'min_clearance_m', 'path_rms_all_m',
+                  'localisation_position_mm', 'localisation_position_all_mm', 'nees_mean')
+
+
+@dataclass(frozen=True)
+class Paired:
+    """The per-seed differences ``b - a`` of one figure: mean and 95 % interval (t)."""
+
+    difference: Summary
+
+    @property
+    def verdict(self) -> str:
+        """Return ``no difference`` (the interval holds 0), ``b higher`` or ``b lower``."""
+        d = self.difference
+        if not math.isfinite(d.half_width):
+            return 'n/a'
+        if d.low <= 0.0 <= d.high:
+            return 'no difference'
+        return 'b higher' if d.low > 0.0 else 'b lower'
+
+
+def paired(a: Sequence[Metrics], b: Sequence[Metrics], figure: str,
+           confidence: float = 0.95) -> Paired:
+    """Return the differences ``b - a`` of ``figure`` over the seeds the runs share in order."""
+    values = [float(getattr(y, figure)) - float(getattr(x, figure)) for x, y in zip(a, b)]
+    return Paired(interval(values, confidence))
+
+
+def default_pairs(cases: Sequence[Case]) -> list[tuple[str, str]]:
+    """Return every pair of cases (in their order) that differ in one part only."""
+    return [(a.label, b.label) for i, a in enumerate(cases) for b in cases[i + 1:]
+            if (a.estimator == b.estimator) != (a.controller == b.controller)]
 
 
 def node_values(scenario: Scenario, paths: Sequence[str | os.PathLike[str]],
@@ -175,17 +220,60 @@ class Comparison:
                  f'{self.duration:g} s, mean ± 95 % interval')
         return markdown_table(self.summaries(), columns, title=title, key='case')
 
+    def paired(self, pairs: Sequence[tuple[str, str]] | None = None,
+               columns: Sequence[str] = PAIRED_COLUMNS
+               ) -> dict[tuple[str, str], dict[str, Paired]]:
+        """Return the per-seed differences of ``pairs`` (default: :func:`default_pairs`)."""
+        pairs = default_pairs(self.cases) if pairs is None else pairs
+        return {(a, b): {c: paired(self.metrics[a], self.metrics[b], c) for c in columns}
+                for a, b in pairs}
+
+    def nees(self) -> dict[str, NeesTest]:
+        """Return each case's NEES tested against its chi-square bounds (:mod:`.nees`)."""
+        return {label: nees_test([m.nees_mean for m in runs], [m.nees_effective for m in runs],
+                                 [m.nees_samples for m in runs])
+                for label, runs in self.metrics.items()}
+
+    def paired_markdown(self, pairs: Sequence[tuple[str, str]] | None = None,
+                        columns: Sequence[str] = PAIRED_COLUMNS) -> str:
+        """Return the table of per-seed differences, one row per pair ``b - a``."""
+        labels = [column_label(c) for c in columns]
+        lines = [f'### paired differences b - a over {len(self.seeds)} seeds (common random '
+                 'numbers), mean ± 95 % interval', '',
+                 '| b - a | ' + ' | '.join(labels) + ' |', '|' + '---|' * (len(columns) + 1)]
+        for (a, b), figures in self.paired(pairs, columns).items():
+            cells = [_paired_cell(c, figures[c]) for c in columns]
+            lines.append(f'| {b} - {a} | ' + ' | '.join(cells) + ' |')
+        return '\n'.join(lines)
+
+    def report(self) -> str:
+        """Return the case table, the paired differences and the NEES tests, in Markdown."""
+        nees = '\n'.join(f'- {label}: {test.describe()}' for label, test in self.nees().items())
+        return (f'{self.markdown()}\n\n{self.paired_markdown()}\n\n'
+                f'### NEES against its chi-square bounds (95 %)\n\n{nees}')
+
     def to_dict(self) -> dict[str, Any]:
         """Return everything as JSON-ready values (summaries and the per-seed figures)."""
         summaries = self.summaries()
+        nees = self.nees()
         return {
             'scenario': self.scenario.name, 'description': self.scenario.description,
             'overrides': {k: dict(v) for k, v in self.scenario.overrides.items()},
             'duration_s': self.duration, 'seeds': list(self.seeds),
             'cases': [{'label': c.label, 'estimator': c.estimator, 'controller': c.controller,
                        'summary': {k: s.to_dict() for k, s in summaries[c.label].items()},
-                       'runs': [m.to_dict() for m in self.metrics[c.label]]}
-                      for c in self.cases]}
+                       'runs': [m.to_dict() for m in self.metrics[c.label]],
+                       'nees_test': nees[c.label].to_dict()}
+                      for c in self.cases],
+            'paired': [{'a': a, 'b': b,
+                        'figures': {k: {**p.difference.to_dict(), 'verdict': p.verdict}
+                                    for k, p in figures.items()}}
+                       for (a, b), figures in self.paired().items()]}
+
+
+def _paired_cell(name: str, p: Paired) -> str:
+    """Return a difference as ``mean ± half (verdict)``, to the interval's two digits."""
+    return f'{format_value(name, p.difference)} ({p.verdict})'
 
 
 def checked(scenario: str | Scenario, paths: Sequence[str | os.PathLike[str]],
@@ -264,7 +352,7 @@ def write_comparison(comparison: Comparison, out_dir: str | os.PathLike[str]) ->
     os.makedirs(out_dir, exist_ok=True)
     write_json(os.path.join(out_dir, 'compare.json'), comparison.to_dict())
     with open(os.path.join(out_dir, 'compare.md'), 'w') as f:
-        f.write(comparison.markdown() + '\n\n![trajectories](trajectories.png)\n')
+        f.write(comparison.report() + '\n\n![trajectories](trajectories.png)\n')
     seed = comparison.seeds[0]
     comparison_figure(comparison.runs, comparison.world,
                       f'{comparison.scenario.name}, seed {seed}').savefig(
@@ -301,6 +389,6 @@ def run(args: argparse.Namespace) -> int:
         print(f'error: {err}', file=sys.stderr)
         return 2
     write_comparison(comparison, out)
-    print(comparison.markdown())
+    print(comparison.report())
     print(f'\np3at compare: compare.json, compare.md and figures in {args.out}')
     return 0

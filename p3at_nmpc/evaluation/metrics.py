@@ -15,7 +15,10 @@ the reproduction of the paper (``docs/background.md``):
 - *free space*: tracking over the samples whose reference position is farther than
   ``free_space_margin`` from every obstacle surface (the same samples for every controller);
 - *localisation*: the estimate's error ``x_hat - x_true`` after the transient; NEES
-  ``e^T P^-1 e`` over the samples whose covariance is positive definite (3 when consistent);
+  ``e^T P^-1 e`` over the samples whose covariance is positive definite (3 when consistent),
+  with its effective number of independent samples (:mod:`.nees`, for the chi-square test);
+- *from t = 0*: tracking, path and localisation RMS over the whole run, the transient from
+  the initial offset included (``*_all``), beside the figures after it;
 - *clearance* and *collisions*: over the whole run, transient included;
 - *compute time*: the controller's compute time over every control step of the run
   (:attr:`~p3at_nmpc.evaluation.run_log.SimResult.step_time`); a run without them (a bag
@@ -39,13 +42,15 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from scipy import stats
 
+from .nees import effective_samples
 from .run_log import SimResult
 from .timing import timing_stats
 from ..config import SharedConfig
 from ..obstacles import clearance, Obstacle, obstacles_from_config
 
-__all__ = ['World', 'Metrics', 'Summary', 'compute_metrics', 'path_distance', 'summarise',
-           'markdown_table', 'format_value', 'DEFAULT_COLUMNS', 'ALL_COLUMNS']
+__all__ = ['World', 'Metrics', 'Summary', 'compute_metrics', 'interval', 'path_distance',
+           'summarise', 'markdown_table', 'column_label', 'format_value', 'DEFAULT_COLUMNS',
+           'ALL_COLUMNS']
 
 
 @dataclass(frozen=True)
@@ -83,6 +88,10 @@ class Metrics:
     localisation_theta_mrad: float = _metric('loc. RMS theta [mrad]', 3)
     nees_mean: float = _metric('NEES', 3)
     nees_samples: int = _metric('NEES samples')
+    nees_effective: float = _metric('NEES effective samples', 4)
+    tracking_rms_all_m: float = _metric('tracking RMS from t = 0 [m]')
+    path_rms_all_m: float = _metric('path RMS from t = 0 [m]')
+    localisation_position_all_mm: float = _metric('loc. RMS position from t = 0 [mm]', 3)
     min_clearance_m: float = _metric('min clearance [m]', 3)
     collisions: int = _metric('collisions')
     compute_mean_ms: float = _metric('compute mean [ms]', 3)
@@ -108,11 +117,13 @@ def _json_value(value: Any) -> Any:
     return value
 
 
-#: The columns of the paper-reference tables, in order.
-DEFAULT_COLUMNS = ('tracking_rms_m', 'path_rms_m', 'free_space_rms_m',
-                   'localisation_position_mm', 'localisation_theta_mrad', 'nees_mean',
-                   'min_clearance_m', 'collisions', 'compute_mean_ms', 'compute_max_ms',
-                   'stalled')
+#: The columns of the paper-reference tables, in order: the minimum clearance beside the
+#: path RMS (a wider detour costs path error), the figures from t = 0 beside those after the
+#: transient.
+DEFAULT_COLUMNS = ('tracking_rms_m', 'path_rms_m', 'min_clearance_m', 'path_rms_all_m',
+                   'free_space_rms_m', 'localisation_position_mm',
+                   'localisation_position_all_mm', 'localisation_theta_mrad', 'nees_mean',
+                   'collisions', 'compute_mean_ms', 'compute_max_ms', 'stalled')
 
 
 #: Every figure, in the order of :class:`Metrics`.
@@ -194,9 +205,12 @@ def compute_metrics(run: SimResult, world: World = World(), *, transient: float 
     ref_xy = run.reference[:, :2]
     free = tracked & (clearance(ref_xy, world.obstacles) > free_space_margin)
     loc = run.localisation_error()
-    estimated = after & np.all(np.isfinite(loc), axis=1)
+    finite = np.all(np.isfinite(loc), axis=1)
+    estimated = after & finite
     nees = _nees(loc[estimated], run.P[estimated])
+    loc_all = loc[finite]
     loc = loc[estimated]
+    everywhere = np.isfinite(tracking)
     solve = run.step_time if run.step_time.size else run.solve_time
     solve = solve[np.isfinite(solve)]
     timing = timing_stats(solve)
@@ -217,6 +231,10 @@ def compute_metrics(run: SimResult, world: World = World(), *, transient: float 
         localisation_theta_mrad=1e3 * _rms(loc[:, 2]),
         nees_mean=float(nees.mean()) if nees.size else math.nan,
         nees_samples=int(nees.size),
+        nees_effective=effective_samples(nees),
+        tracking_rms_all_m=_rms(tracking[everywhere]),
+        path_rms_all_m=_rms(path_distance(run.x_true[:, :2], ref_xy)),
+        localisation_position_all_mm=1e3 * _rms(np.hypot(loc_all[:, 0], loc_all[:, 1])),
         min_clearance_m=float(gaps.min()) if gaps.size else math.inf,
         collisions=int(run.collisions),
         compute_mean_ms=timing['mean_ms'],
@@ -266,21 +284,33 @@ def summarise(runs: Sequence[Metrics], confidence: float = 0.95) -> dict[str, Su
     figure's mean is the fraction of runs where it holds.  Fewer than two values give a NaN
     half width.
     """
-    out = {}
-    for f in dataclasses.fields(Metrics):
-        values = np.array([float(getattr(m, f.name)) for m in runs])
-        values = values[~np.isnan(values)]
-        n = int(values.size)
-        mean = float(values.mean()) if n else math.nan
-        half = math.nan
-        if n > 1:
-            spread = float(values.std(ddof=1)) if np.all(np.isfinite(values)) else math.nan
-            half = float(stats.t.ppf(0.5 + 0.5 * confidence, n - 1)) * spread / math.sqrt(n)
-        out[f.name] = Summary(mean, half, n)
-    return out
+    return {f.name: interval([float(getattr(m, f.name)) for m in runs], confidence)
+            for f in dataclasses.fields(Metrics)}
+
+
+def interval(values: Sequence[float], confidence: float = 0.95) -> Summary:
+    """
+    Return the mean of ``values`` and the half width of its t-distribution confidence range.
+
+    NaN values are left out; fewer than two give a NaN half width.
+    """
+    values = np.asarray(values, dtype=float)
+    values = values[~np.isnan(values)]
+    n = int(values.size)
+    mean = float(values.mean()) if n else math.nan
+    half = math.nan
+    if n > 1:
+        spread = float(values.std(ddof=1)) if np.all(np.isfinite(values)) else math.nan
+        half = float(stats.t.ppf(0.5 + 0.5 * confidence, n - 1)) * spread / math.sqrt(n)
+    return Summary(mean, half, n)
 
 
 _FIELDS = {f.name: f for f in dataclasses.fields(Metrics)}
+
+
+def column_label(name: str) -> str:
+    """Return the table header of a figure of :class:`Metrics` (units in brackets)."""
+    return _FIELDS[name].metadata['label']
 
 
 def format_value(name: str, value: Any) -> str:
@@ -321,7 +351,7 @@ def markdown_table(rows: Mapping[str, Metrics | Mapping[str, Summary]],
     def value(entry: Metrics | Mapping[str, Summary], name: str) -> Any:
         return entry[name] if isinstance(entry, Mapping) else getattr(entry, name)
 
-    labels = [_FIELDS[name].metadata['label'] for name in columns]
+    labels = [column_label(name) for name in columns]
     if transpose:
         header = ['figure'] + list(rows)
         body = [[label] + [_cell(name, value(entry, name)) for entry in rows.values()]

@@ -168,7 +168,6 @@ class RunLog:
             start=origin, step_t=step_t - origin,
             step_time=np.asarray(step_time, dtype=float).reshape(len(step_t)))
 
-
     def _clearance(self, x_true: np.ndarray, stamps: np.ndarray, ends: np.ndarray,
                    obstacles: Sequence[Obstacle]) -> np.ndarray:
         """Return each sample's least clearance: recorded, or sharpened from the poses."""

@@ -88,6 +88,17 @@ def test_localisation_errors_in_mm_and_mrad_with_heading_wrapped():
     assert m.localisation_theta_mrad == pytest.approx(0.5, rel=1e-6)
 
 
+def test_the_figures_from_t_0_include_the_transient():
+    run = synthetic_run()
+    run.x_true[:50, 1] += 0.3  # 0.3 m off for the first 5 s, on the reference after
+    run.x_hat[:50, 0] += 0.01
+    m = compute_metrics(run)
+    assert m.tracking_rms_m == pytest.approx(0.0, abs=1e-9) and m.path_rms_m < 1e-3
+    assert m.tracking_rms_all_m == pytest.approx(0.3 * math.sqrt(50 / 400), rel=1e-6)
+    assert m.path_rms_all_m > 0.05
+    assert m.localisation_position_all_mm > 1.0 > m.localisation_position_mm
+
+
 def test_nees_of_consistent_errors_is_three():
     run = synthetic_run(duration=110.0)
     rng = np.random.default_rng(7)
@@ -101,6 +112,7 @@ def test_nees_of_consistent_errors_is_three():
     assert m.nees_samples == k
     low, high = stats.chi2.ppf([0.0005, 0.9995], 3 * k) / k
     assert low < m.nees_mean < high
+    assert 0.8 * k < m.nees_effective <= 1.2 * k  # independent draws: all of them count
     run.P[:] = 0.0
     zero = compute_metrics(run)
     assert math.isnan(zero.nees_mean) and zero.nees_samples == 0
