@@ -143,3 +143,33 @@ def test_the_command_refuses_a_bad_parameter_file_in_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count('\n') == 1 and "error: parameter 'dt' = -1.0" in err
     assert not (tmp_path / 'out').exists()
+
+
+def test_pairs_differ_in_one_part_and_the_paper_s_four_give_four():
+    assert compare.default_pairs(PAPER_CASES) == [
+        ('EKF-DFL', 'MHE-DFL'), ('EKF-DFL', 'EKF-NMPC'), ('MHE-DFL', 'MHE-NMPC'),
+        ('MHE-NMPC', 'EKF-NMPC')]
+
+
+def test_paired_differences_see_what_the_spread_over_seeds_hides():
+    cases = (Case('A', 'ekf', 'dfl'), Case('B', 'mhe', 'dfl'))
+    noise = [0.1, 0.3, 0.2, 0.5]  # the seeds' common spread
+    metrics = {'A': [_metrics(path_rms_m=v, tracking_rms_m=v) for v in noise],
+               'B': [_metrics(path_rms_m=v + 0.01 + 0.001 * k, tracking_rms_m=v + (-1) ** k * 1e-3)
+                     for k, v in enumerate(noise)]}
+    comparison = Comparison(SCENARIOS['paper'], cases, (1, 2, 3, 4), 12.0, metrics, {}, World())
+    s = comparison.summaries()
+    assert s['A']['path_rms_m'].low < s['B']['path_rms_m'].mean < s['A']['path_rms_m'].high
+    figures = comparison.paired()[('A', 'B')]
+    assert figures['path_rms_m'].difference.mean == pytest.approx(0.0115)
+    assert figures['path_rms_m'].verdict == 'b higher'
+    assert figures['tracking_rms_m'].verdict == 'no difference'
+    rows = comparison.paired_markdown(columns=('path_rms_m', 'tracking_rms_m')).splitlines()
+    assert rows[2] == '| b - a | path RMS [m] | tracking RMS [m] |'
+    assert rows[4].startswith('| B - A | 0.0115 ± 0.0') and rows[4].endswith(
+        '(no difference) |')
+    assert '(b higher)' in rows[4]
+    saved = json.loads(json.dumps(comparison.to_dict(), allow_nan=False))
+    assert saved['paired'][0]['figures']['path_rms_m']['verdict'] == 'b higher'
+    assert saved['cases'][0]['nees_test']['verdict'] == 'n/a'  # no NEES samples here
+    assert '### NEES against its chi-square bounds' in comparison.report()
