@@ -374,6 +374,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--params', type=Path, default=None,
                         help='parameter file (default: the package config/p3at.yaml)')
     parser.add_argument('--out', type=Path, default=Path('out/compare'))
+    parser.add_argument('--sweep', action='store_true',
+                        help='instead of the four cases: each controller at several margins '
+                        '(detour_d1, eps), path error against minimum clearance '
+                        '(p3at_nmpc.evaluation.sweep)')
 
 
 def run(args: argparse.Namespace) -> int:
@@ -382,6 +386,14 @@ def run(args: argparse.Namespace) -> int:
     try:
         checked(args.scenario, paths)
         out = output_dir(args.out)
+        if args.sweep:
+            from .sweep import run_sweep  # it builds on this module
+            sweep = run_sweep(args.scenario, args.seeds, duration=args.duration,
+                              first_seed=args.first_seed, workers=args.workers, paths=paths)
+            sweep.write(out)
+            print(sweep.markdown())
+            print(f'\np3at compare --sweep: sweep.json, sweep.md and sweep.png in {args.out}')
+            return 0
         comparison = run_comparison(args.scenario, args.seeds, paths=paths,
                                     duration=args.duration, first_seed=args.first_seed,
                                     workers=args.workers)

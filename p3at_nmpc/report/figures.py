@@ -5,7 +5,8 @@ The figures of a run in the paper's spirit, and :func:`write_report`.
   the landmarks (Fig. 3); for a comparison, one such panel per case;
 - the controls v and w over time beside the reference's (Fig. 4);
 - the localisation errors in x, y and theta with their 3-sigma bands (Fig. 5);
-- the compute time per step on a log scale with the sample period as a line (Fig. 7).
+- the compute time per step on a log scale with the sample period as a line (Fig. 7);
+- for controllers compared at equal footing, path error against minimum clearance.
 
 Figures are drawn on :class:`matplotlib.figure.Figure` objects with the Agg canvas, never
 through pyplot, so that nothing depends on a display or on global state.
@@ -16,7 +17,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -25,11 +26,13 @@ from matplotlib.patches import Circle
 import numpy as np
 
 from ..config import SharedConfig
-from ..evaluation.metrics import ALL_COLUMNS, compute_metrics, markdown_table, Metrics, World
+from ..evaluation.metrics import (ALL_COLUMNS, compute_metrics, markdown_table, Metrics,
+                                  Summary, World)
 from ..evaluation.run_log import SimResult
 
 __all__ = ['plot_trajectory', 'trajectory_figure', 'controls_figure', 'localisation_figure',
-           'compute_time_figure', 'comparison_figure', 'write_report', 'write_json', 'FIGURES']
+           'compute_time_figure', 'comparison_figure', 'sweep_figure', 'write_report',
+           'write_json', 'FIGURES']
 
 #: The files :func:`write_report` writes beside ``metrics.json`` and ``metrics.md``.
 FIGURES = ('trajectory.png', 'controls.png', 'localisation.png', 'compute_time.png')
@@ -89,6 +92,35 @@ def comparison_figure(runs: Mapping[str, SimResult], world: World, title: str = 
                fontsize='small')
     if title:
         fig.suptitle(title)
+    return fig
+
+
+def sweep_figure(curves: Mapping[str, Sequence[tuple[Summary, Summary, str]]],
+                 title: str = '') -> Figure:
+    """
+    Return path error against minimum clearance, one curve per controller (equal footing).
+
+    ``curves`` maps a controller to its points: (clearance, path RMS, label of the margin),
+    each a mean with its 95 % interval, drawn as error bars.
+    """
+    fig, axes = _figure(7.0, 4.8)
+    ax = axes[0, 0]
+    for k, (controller, points) in enumerate(curves.items()):
+        points = sorted(points, key=lambda p: p[0].mean)
+        x = [c.mean for c, _, _ in points]
+        y = [r.mean for _, r, _ in points]
+        ax.errorbar(x, y, xerr=[np.nan_to_num(c.half_width) for c, _, _ in points],
+                    yerr=[np.nan_to_num(r.half_width) for _, r, _ in points], fmt='o-',
+                    color=f'C{k}', ms=4, lw=1.0, capsize=2, label=controller)
+        for xi, yi, (_, _, label) in zip(x, y, points):
+            ax.annotate(label, (xi, yi), textcoords='offset points', xytext=(4, 4),
+                        fontsize='x-small', color=f'C{k}')
+    ax.set_xlabel('minimum clearance [m]')
+    ax.set_ylabel('path RMS [m]')
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc='best', fontsize='small')
+    if title:
+        ax.set_title(title)
     return fig
 
 
