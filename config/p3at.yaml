@@ -84,6 +84,9 @@
     sensors.max_range: 0.0
     # Landmarks outside +-fov/2 of the heading are not seen [rad]; 2 pi sees all round.
     sensors.field_of_view: 6.283185307179586
+    # Fault injection: this fraction of the landmark returns is clutter, half of it a wrong
+    # range (uniform in 0 to twice the true one), half another landmark's id; 0: none.
+    sensors.clutter: 0.0
     # false: the sensors fall silent (fault injection; ground truth is still published).
     sensors.enabled: true
     # The simulated laser (sensor_msgs/LaserScan on 'scan', frame laser), a SICK LMS200 in

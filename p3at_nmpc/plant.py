@@ -6,7 +6,9 @@ commanded control, clipped to the P3-AT's bounds (15).  The real control deviate
 command as in (11)-(14): a standard-normal draw is held for one sample ``dt`` and scaled by
 the standard deviations of (14) at the current command, so the noise matches the model the
 estimators use whatever the integration rate.  Sensors give the heading and, for every
-configured landmark within range and field of view, range and bearing with Table I noise.
+configured landmark within range and field of view, range and bearing with Table I noise;
+with ``sensors.clutter`` a fraction of those returns is clutter: half of it a wrong range
+(uniform from 0 to twice the true one), half another landmark's id (a wrong association).
 
 Obstacles (18) move at their constant velocities: obstacle ``i`` listed at ``p_o,i`` is at
 ``p_o,i + v_o,i (t - t_0)`` at plant time ``t``, where ``t_0`` is when the list was set (0 at
@@ -15,7 +17,7 @@ was put).  Collisions and clearances are taken against the obstacles where they 
 integration step, so an obstacle that runs into a standing robot is a collision too.  The
 laser (:mod:`p3at_nmpc.perception.laser`) casts its rays at them there as well.
 
-Independent random streams (actuator, sensors, laser) are spawned from one seed, so that
+Independent random streams (actuator, sensors, laser, clutter) are spawned from one seed, so that
 changing what is measured never changes the path the robot's wheels take (common random
 numbers across the paper's four cases), and turning the laser on or off changes no other
 draw.
@@ -37,8 +39,8 @@ __all__ = ['PlantConfig', 'ClockConfig', 'Plant']
 
 #: The children of ``SeedSequence(seed)`` and what they draw: 0 actuator, 1 sensors, 2 the
 #: in-process transport (:mod:`p3at_nmpc.loop.simulation`), 3 the laser, 4 the in-process
-#: transport of the scans.
-_ACTUATOR, _SENSORS, _LASER = 0, 1, 3
+#: transport of the scans, 5 the clutter (``sensors.clutter``).
+_ACTUATOR, _SENSORS, _LASER, _CLUTTER = 0, 1, 3, 5
 
 
 @dataclass(frozen=True)
@@ -59,6 +61,10 @@ class PlantConfig:
         name='sensors.field_of_view', lo=0.0, lo_open=True, hi=6.283185307179586)
     sensors_enabled: bool = param(True, 'publish sensor data (false: the sensors fall silent)',
                                   name='sensors.enabled')
+    clutter: float = param(
+        0.0, 'fault injection: this fraction of the landmark returns is clutter, half a wrong '
+        'range (uniform in 0 to twice the true one), half the id of another landmark',
+        name='sensors.clutter', lo=0.0, hi=1.0)
     actuator_scale: tuple[float, ...] = param(
         (1.0, 1.0), 'fault injection: the real [v, w] is scaled by this (a slipping wheel)',
         name='faults.actuator_scale', length=2, lo=-10.0, hi=10.0)
@@ -99,10 +105,11 @@ class Plant:
         self.obstacles: tuple[Obstacle, ...] = obstacles_from_config(shared)
         self._obstacles_since = 0.0  # t_0 of the module text [s]
         self.noise = MotionNoise(tuple(shared.alpha))
-        seeds = np.random.SeedSequence(shared.seed).spawn(_LASER + 1)
+        seeds = np.random.SeedSequence(shared.seed).spawn(_CLUTTER + 1)
         self._actuator_rng = np.random.default_rng(seeds[_ACTUATOR])
         self._sensor_rng = np.random.default_rng(seeds[_SENSORS])
         self._laser_rng = np.random.default_rng(seeds[_LASER])
+        self._clutter_rng = np.random.default_rng(seeds[_CLUTTER])
         self._held_draw = np.zeros(2)
         self._draw_age = np.inf  # time since the held draw was taken [s]
         self.real_control = np.zeros(2)
@@ -198,8 +205,21 @@ class Plant:
         ranges = true[:, 0] + s.sigma_range * self._sensor_rng.standard_normal(n)
         bearings = wrap_angle(true[:, 1] + s.sigma_bearing * self._sensor_rng.standard_normal(n))
         seen = self._visible(true) & (ranges > 0.0)
-        return Measurement(t=t, heading=heading, landmark_ids=np.flatnonzero(seen),
-                           ranges=ranges[seen], bearings=bearings[seen])
+        ids, ranges, bearings = np.flatnonzero(seen), ranges[seen], bearings[seen]
+        if self.config.clutter > 0.0:
+            ids, ranges = self._clutter(ids, ranges, n)
+        return Measurement(t=t, heading=heading, landmark_ids=ids, ranges=ranges,
+                           bearings=bearings)
+
+    def _clutter(self, ids: np.ndarray, ranges: np.ndarray,
+                 n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Return the returns with a ``sensors.clutter`` fraction made wrong (module text)."""
+        rng, k = self._clutter_rng, len(ids)
+        hit = rng.random(k) < self.config.clutter  # as many draws whatever is hit
+        wrong_id = hit & (rng.random(k) < 0.5) & (n > 1)
+        scale = rng.uniform(0.0, 2.0, k)
+        other = (ids + rng.integers(1, max(n, 2), k)) % max(n, 1)
+        return np.where(wrong_id, other, ids), np.where(hit & ~wrong_id, scale * ranges, ranges)
 
     def scan(self, laser: LaserConfig) -> np.ndarray:
         """

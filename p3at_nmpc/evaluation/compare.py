@@ -1,6 +1,10 @@
 """
 The paper's four cases (EKF-DFL, MHE-DFL, MHE-NMPC, EKF-NMPC) over seeds: ``p3at compare``.
 
+A scenario of the ``estimation`` kind (:data:`~.scenarios.HARD_ESTIMATION`) runs
+:data:`ESTIMATION_CASES` instead: the EKF, the real-time MHE and the converged MHE behind
+the NMPC; a case may carry parameter overrides of its own (the converged MHE's solver).
+
 Every case runs the in-process system (:mod:`p3at_nmpc.app.system`: the nodes' very loops
 with the transport model between them) of a named :class:`~.scenarios.Scenario` for each
 seed, with common random numbers: a seed is the plant's seed, so
@@ -32,7 +36,8 @@ from __future__ import annotations
 
 import argparse
 from concurrent.futures import as_completed, ProcessPoolExecutor
-from dataclasses import dataclass
+import dataclasses
+from dataclasses import dataclass, field
 import math
 import os
 from pathlib import Path
@@ -53,8 +58,9 @@ from ..config import ConfigError, from_values, param_specs, SharedConfig
 from ..loop.simulation import Simulation
 from ..report.figures import comparison_figure, write_json, write_report
 
-__all__ = ['Case', 'PAPER_CASES', 'Scenario', 'SCENARIOS', 'node_values', 'system_builder',
-           'Comparison', 'Paired', 'paired', 'default_pairs', 'PAIRED_COLUMNS',
+__all__ = ['Case', 'PAPER_CASES', 'ESTIMATION_CASES', 'CASES', 'Scenario', 'SCENARIOS',
+           'node_values', 'system_builder',
+           'Comparison', 'Paired', 'with_case', 'paired', 'default_pairs', 'PAIRED_COLUMNS',
            'run_comparison', 'write_comparison', 'Progress', 'add_arguments', 'run']
 
 _SHARED_NAMES = frozenset(s.ros_name for s in param_specs(SharedConfig))
@@ -62,16 +68,27 @@ _SHARED_NAMES = frozenset(s.ros_name for s in param_specs(SharedConfig))
 
 @dataclass(frozen=True)
 class Case:
-    """One combination of the paper: a label, an estimator name and a controller name."""
+    """One combination: a label, an estimator and a controller name, and its own parameters."""
 
     label: str
     estimator: str
     controller: str
+    #: Parameter overrides of this case alone, keyed by node, applied after the scenario's.
+    overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict, hash=False)
 
 
 #: The paper's four cases, in its order (section IV.B).
 PAPER_CASES = (Case('EKF-DFL', 'ekf', 'dfl'), Case('MHE-DFL', 'mhe', 'dfl'),
                Case('MHE-NMPC', 'mhe', 'nmpc'), Case('EKF-NMPC', 'ekf', 'nmpc'))
+
+#: The estimators of a hard-estimation scenario behind the NMPC: the EKF, the real-time MHE
+#: and the MHE solved to convergence at every sample (ipopt).
+ESTIMATION_CASES = (Case('EKF-NMPC', 'ekf', 'nmpc'), Case('MHE-NMPC', 'mhe', 'nmpc'),
+                    Case('MHE(ipopt)-NMPC', 'mhe', 'nmpc',
+                         {'mhe_estimator': {'solver': 'ipopt'}}))
+
+#: The cases of each kind of scenario (:attr:`Scenario.kind`).
+CASES = {'paper': PAPER_CASES, 'estimation': ESTIMATION_CASES}
 
 
 #: The figures whose per-seed differences every comparison gives.
@@ -104,9 +121,16 @@ def paired(a: Sequence[Metrics], b: Sequence[Metrics], figure: str,
 
 
 def default_pairs(cases: Sequence[Case]) -> list[tuple[str, str]]:
-    """Return every pair of cases (in their order) that differ in one part only."""
+    """
+    Return every pair of cases (in their order) that differ in one part only.
+
+    The parts are the estimation (the estimator with the case's own overrides) and the
+    controller.
+    """
+    def parts(c: Case) -> tuple:
+        return (c.estimator, dict(c.overrides)), c.controller
     return [(a.label, b.label) for i, a in enumerate(cases) for b in cases[i + 1:]
-            if (a.estimator == b.estimator) != (a.controller == b.controller)]
+            if sum(x != y for x, y in zip(parts(a), parts(b))) == 1]
 
 
 def node_values(scenario: Scenario, paths: Sequence[str | os.PathLike[str]],
@@ -132,6 +156,16 @@ def node_values(scenario: Scenario, paths: Sequence[str | os.PathLike[str]],
         values['seed'] = seed
         out[node] = values
     return out
+
+
+def with_case(scenario: Scenario, case: Case) -> Scenario:
+    """Return ``scenario`` with the case's own overrides after its own."""
+    if not case.overrides:
+        return scenario
+    merged = {node: dict(values) for node, values in scenario.overrides.items()}
+    for node, values in case.overrides.items():
+        merged.setdefault(node, {}).update(values)
+    return dataclasses.replace(scenario, overrides=merged)
 
 
 Builder = Callable[[Case, Mapping[str, Mapping[str, Any]], float], Simulation]
@@ -161,7 +195,7 @@ class _Task:
 
 def _run_task(task: _Task) -> tuple[int, int, Metrics, SimResult | None]:
     try:
-        values = node_values(task.scenario, task.paths,
+        values = node_values(with_case(task.scenario, task.case), task.paths,
                              system_nodes(task.case.estimator, task.case.controller), task.seed)
         sim = task.builder(task.case, values, task.duration)
         shared = sim.shared
@@ -277,25 +311,26 @@ def _paired_cell(name: str, p: Paired) -> str:
 
 
 def checked(scenario: str | Scenario, paths: Sequence[str | os.PathLike[str]],
-            cases: Sequence[Case] = PAPER_CASES) -> Scenario:
+            cases: Sequence[Case] | None = None) -> Scenario:
     """
     Return the scenario, once every case's parameters are valid (ConfigError: one line).
 
-    So that a bad file or value is refused before the first of many runs starts.
+    So that a bad file or value is refused before the first of many runs starts.  The cases
+    default to those of the scenario's kind (:data:`CASES`).
     """
     if isinstance(scenario, str):
         if scenario not in SCENARIOS:
             raise ConfigError(f"unknown scenario '{scenario}': allowed "
                               f'{", ".join(SCENARIOS)}')
         scenario = SCENARIOS[scenario]
-    for case in cases:
-        check_values(node_values(scenario, paths,
+    for case in CASES[scenario.kind] if cases is None else cases:
+        check_values(node_values(with_case(scenario, case), paths,
                                  system_nodes(case.estimator, case.controller), 1))
     return scenario
 
 
 def run_comparison(scenario: str | Scenario = 'paper', seeds: int = 20, *,
-                   cases: Sequence[Case] = PAPER_CASES, builder: Builder = system_builder,
+                   cases: Sequence[Case] | None = None, builder: Builder = system_builder,
                    paths: Sequence[str | os.PathLike[str]] | None = None,
                    duration: float | None = None, first_seed: int = 1, workers: int = 2,
                    transient: float = 10.0,
@@ -303,13 +338,15 @@ def run_comparison(scenario: str | Scenario = 'paper', seeds: int = 20, *,
     """
     Run every case of ``cases`` on seeds ``first_seed .. first_seed + seeds - 1``.
 
-    ``scenario`` is a name of :data:`SCENARIOS` or a :class:`Scenario`; ``paths`` the parameter
+    ``scenario`` is a name of :data:`SCENARIOS` or a :class:`Scenario`; ``cases`` default to
+    those of its kind (:data:`CASES`); ``paths`` the parameter
     files (default ``config/p3at.yaml``); ``duration`` overrides the scenario's.
     ``workers`` processes run in parallel (1: in this process).  ``builder`` must be picklable
     (a module-level function) when ``workers`` > 1.
     """
     files = tuple(os.fspath(p) for p in (paths or (default_params_file(),)))
     scenario = checked(scenario, files, cases)
+    cases = CASES[scenario.kind] if cases is None else tuple(cases)
     duration = scenario.duration if duration is None else duration
     seed_list = tuple(range(first_seed, first_seed + seeds))
     tasks = [_Task(i, case, seed, scenario, files, duration, transient, builder,
@@ -381,7 +418,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the four cases, print the table and write the figures and files into ``--out``."""
+    """Run the scenario's cases, print the tables and write the figures and files to ``--out``."""
     paths = [args.params] if args.params else [default_params_file()]
     try:
         checked(args.scenario, paths)

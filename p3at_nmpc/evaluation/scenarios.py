@@ -4,6 +4,8 @@ Named scenarios: parameter overrides over ``config/p3at.yaml``, for ``p3at compa
 A scenario is data -- a name, a description, overrides keyed by node name (``'/**'`` for the
 shared parameters every node reads, ``'p3at_sim'`` for the simulation's transport) and a
 duration -- so that the in-process study and the system over DDS run the very same world.
+The scenarios of :data:`HARD_ESTIMATION` make localisation hard (landmarks out of range or
+view, clutter, a large initial error, a failing drive) and compare the estimators.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from dataclasses import dataclass, field
 import math
 from typing import Any, Mapping
 
-__all__ = ['Scenario', 'SCENARIOS', 'flat']
+__all__ = ['Scenario', 'SCENARIOS', 'HARD_ESTIMATION', 'flat']
 
 
 @dataclass(frozen=True)
@@ -23,6 +25,9 @@ class Scenario:
     description: str
     overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     duration: float = 140.0  # [s], as the independent reproduction
+    #: Which cases ``p3at compare`` runs: ``paper`` (the four) or ``estimation`` (EKF, RTI
+    #: MHE and converged MHE behind one controller: :data:`~.compare.ESTIMATION_CASES`).
+    kind: str = 'paper'
 
 
 def flat(scenario: Scenario) -> dict[str, Any]:
@@ -50,6 +55,31 @@ def _off_origin() -> dict[str, Any]:
             'initial_estimate': [cx + radius, cy, math.pi / 2]}
 
 
+#: The plant's node name: the sensors and the faults are its parameters.
+_PLANT = 'p3at_plant'
+
+
+def _hard(name: str, description: str, overrides: Mapping[str, Mapping[str, Any]]) -> Scenario:
+    """Return a scenario where estimation is hard, run 60 s (the transient matters)."""
+    return Scenario(name, description, overrides, 60.0, 'estimation')
+
+
+#: Where the MHE might pay: the paper's scenario with estimation made hard.
+HARD_ESTIMATION = (
+    _hard('range_limited', 'landmarks seen within 4 m only: one in view 61 % of the time, '
+          'none 39 %', {_PLANT: {'sensors.max_range': 4.0}}),
+    _hard('narrow_view', 'a 90 degree field of view: exactly one landmark in view',
+          {_PLANT: {'sensors.field_of_view': math.pi / 2}}),
+    _hard('clutter', 'a fifth of the returns clutter: half a wrong range, half a wrong id',
+          {_PLANT: {'sensors.clutter': 0.2}}),
+    _hard('large_initial_error', 'started 0.8 m, 0.6 m and 0.5 rad off the prior (chi-square '
+          '12.5 against Sigma_0: kept, not re-initialised)',
+          {'/**': {'initial_pose': [2.8, 0.6, math.pi / 2 + 0.5],
+                   'initial_estimate': [2.0, 0.0, math.pi / 2]}}),
+    _hard('failing_drive', 'the drive delivers half the commanded speed and 0.8 of the turn '
+          'rate throughout', {_PLANT: {'faults.actuator_scale': [0.5, 0.8]}}),
+)
+
 SCENARIOS = {s.name: s for s in (
     Scenario('paper', 'config/p3at.yaml as shipped'),
     Scenario('paper_short_horizon',
@@ -64,4 +94,5 @@ SCENARIOS = {s.name: s for s in (
                       'initial_pose': [0.3, 0.0, 0.985], 'initial_estimate': [0.0, 0.0, 0.785]}}),
     Scenario('off_origin', 'a 3 m circle about (1.5, -1) at 0.8 m/s with obstacles of 0.25 m '
              'and 0.5 m on it, started 0.3 m / 0.2 rad off', {'/**': _off_origin()}),
+    *HARD_ESTIMATION,
 )}

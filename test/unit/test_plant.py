@@ -154,6 +154,21 @@ def test_max_range_hides_far_landmarks():
     assert list(Plant(config).measure().landmark_ids) == [0, 1, 2, 3]
 
 
+def test_clutter_makes_its_fraction_of_returns_wrong_and_leaves_the_other_draws():
+    config = shared()
+    clean, cluttered = Plant(config), Plant(config, PlantConfig(clutter=0.3))
+    wrong_ids = wrong_ranges = total = 0
+    for _ in range(500):
+        a, b = clean.measure(), cluttered.measure()
+        assert a.heading == b.heading and np.array_equal(a.bearings, b.bearings)
+        wrong_ids += int(np.sum(a.landmark_ids != b.landmark_ids))
+        wrong_ranges += int(np.sum(a.ranges != b.ranges))
+        total += len(a.ranges)
+    # 0.3 of the returns: half with another landmark's id, half with a wrong range
+    assert wrong_ids / total == pytest.approx(0.15, abs=0.03)
+    assert wrong_ranges / total == pytest.approx(0.15, abs=0.03)
+
+
 def test_no_landmarks_gives_a_heading_only_measurement():
     z = Plant(shared(landmarks_x=(), landmarks_y=())).measure()
     assert z.has_heading

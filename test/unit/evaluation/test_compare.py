@@ -173,3 +173,24 @@ def test_paired_differences_see_what_the_spread_over_seeds_hides():
     assert saved['paired'][0]['figures']['path_rms_m']['verdict'] == 'b higher'
     assert saved['cases'][0]['nees_test']['verdict'] == 'n/a'  # no NEES samples here
     assert '### NEES against its chi-square bounds' in comparison.report()
+
+
+def _solver_seen(case, values, duration):
+    """Build a stand-in once the converged MHE's solver has reached its node."""
+    solver = values.get('mhe_estimator', {}).get('solver', 'rti')
+    assert solver == ('ipopt' if 'ipopt' in case.label else 'rti'), case.label
+    assert values['p3at_plant']['sensors.max_range'] == 4.0
+    return standin_builder(case, values, duration)
+
+
+def test_a_hard_estimation_scenario_runs_the_three_estimators_with_their_own_settings():
+    comparison = run_comparison('range_limited', 1, builder=_solver_seen, duration=DURATION,
+                                workers=1, progress=None)
+    assert comparison.cases == compare.ESTIMATION_CASES
+    assert [c.label for c in comparison.cases] == ['EKF-NMPC', 'MHE-NMPC', 'MHE(ipopt)-NMPC']
+    assert compare.default_pairs(comparison.cases) == [
+        ('EKF-NMPC', 'MHE-NMPC'), ('EKF-NMPC', 'MHE(ipopt)-NMPC'),
+        ('MHE-NMPC', 'MHE(ipopt)-NMPC')]  # every two estimators behind one controller
+    hard = [s for s in SCENARIOS.values() if s.kind == 'estimation']
+    assert {s.name for s in hard} == {'range_limited', 'narrow_view', 'clutter',
+                                      'large_initial_error', 'failing_drive'}
