@@ -60,14 +60,22 @@ _PLANT = 'p3at_plant'
 
 
 def _hard(name: str, description: str, overrides: Mapping[str, Mapping[str, Any]]) -> Scenario:
-    """Return a scenario where estimation is hard, run 60 s (the transient matters)."""
+    """
+    Return a scenario where estimation is hard, run 60 s (the transient matters).
+
+    Every one shows a landmark at the start: an estimator localises from a sample that fixes
+    the pose (the heading and one landmark at least), and until then the controller holds
+    the robot (with landmarks only within 4 m none is in view at the start, and the robot
+    never moves).
+    """
     return Scenario(name, description, overrides, 60.0, 'estimation')
 
 
 #: Where the MHE might pay: the paper's scenario with estimation made hard.
 HARD_ESTIMATION = (
-    _hard('range_limited', 'landmarks seen within 4 m only: one in view 61 % of the time, '
-          'none 39 %', {_PLANT: {'sensors.max_range': 4.0}}),
+    _hard('range_limited', 'landmarks seen within 5 m and 90 degrees of the heading only: '
+          'one in view 68 % of the time, none 32 %',
+          {_PLANT: {'sensors.max_range': 5.0, 'sensors.field_of_view': math.pi}}),
     _hard('narrow_view', 'a 90 degree field of view: exactly one landmark in view',
           {_PLANT: {'sensors.field_of_view': math.pi / 2}}),
     _hard('clutter', 'a fifth of the returns clutter: half a wrong range, half a wrong id',

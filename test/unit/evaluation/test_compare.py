@@ -179,7 +179,7 @@ def _solver_seen(case, values, duration):
     """Build a stand-in once the converged MHE's solver has reached its node."""
     solver = values.get('mhe_estimator', {}).get('solver', 'rti')
     assert solver == ('ipopt' if 'ipopt' in case.label else 'rti'), case.label
-    assert values['p3at_plant']['sensors.max_range'] == 4.0
+    assert values['p3at_plant']['sensors.max_range'] == 5.0
     return standin_builder(case, values, duration)
 
 
