@@ -16,7 +16,8 @@ barrier parameter, the ratio's reference; and with its default options) and by f
 do-mpc 5 (its default collocation and ipopt; a benchmark-only extra, measured only when
 ``do_mpc`` imports).  A step is the whole ``compute()`` call, Python included, timed with
 ``time.perf_counter``; one untimed call warms each setup up, and the garbage collector runs
-as it does in a node (pausing it hid its collections from the figures).
+as it does in a node: on, after the heap built at the start is collected and frozen
+(pausing it hid its collections from the figures).
 
 Two ways of running a setup: *back to back* (every setup above: the steps follow each other
 at once, the caches hot) and *paced* (:data:`PACED`: one step per :data:`PACE` = 0.1 s, the
@@ -102,7 +103,11 @@ def _measure(shared: SharedConfig, controller, steps: int) -> dict[str, float]:
     controller.compute(np.array(shared.initial_pose), 0.0)
     controller.reset()
     gc.collect()
-    result = Simulation(shared, controller, duration=steps * shared.dt).run()
+    gc.freeze()  # as a node settles its heap before its first step (ros/node_base.py)
+    try:
+        result = Simulation(shared, controller, duration=steps * shared.dt).run()
+    finally:
+        gc.unfreeze()
     figures = timing_stats(result.step_time)
     error = result.tracking_error()[result.after(TRANSIENT)]
     figures['rms_m'] = float(np.sqrt(np.mean(error ** 2)))
