@@ -18,10 +18,11 @@ really passed, by interpolation (:class:`.warmstart.PlanShift`).  The default is
 paper's real-robot horizon, T_H = 5 s at h = 0.25 s (N = 20), whatever the control period:
 with it the NMPC passes an obstacle on its path with zero slack, whereas with the paper's
 simulation horizon (T_H = 1 s at 0.1 s) a converged NMPC stops in front of it for good
-(``docs/background.md``) and so, without help, does the RTI.  For short horizons the
-warm start is committed to one side of an obstacle it runs into (``commit_margin``,
-:class:`.warmstart.SideCommitment`), which lets them pass too; with the default horizon the
-commitment rarely acts.
+(``docs/background.md``) and so, without help, does the RTI.  The warm start is committed to
+one side of an obstacle it runs into (``commit_margin``, :class:`.warmstart.SideCommitment`),
+which lets the short horizons pass too.  It acts with the default horizon as well, at every
+pass of an obstacle: in the shipped scenario (140 s, five passes) it moved warm-start nodes
+on 94 of 1,400 steps (111 nodes), a few steps before each pass.
 
 Failures.  A QP that fails, or any non-finite number in the result, makes the controller
 follow the previous plan, shifted, for at most ``max_fallback_steps`` samples and then
