@@ -23,6 +23,7 @@ from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.estimation.consistency import LOCKOUT_SAMPLES
 from p3at_nmpc.estimation.ekf import Ekf
 from p3at_nmpc.estimation.mhe import ACTUATOR_FAULT, Mhe
+from p3at_nmpc.evaluation.nees import effective_samples, nees_test, NeesTest
 from p3at_nmpc.interfaces import Measurement
 from p3at_nmpc.loop.control_loop import ControlLoopConfig
 from p3at_nmpc.loop.simulation import Feedforward, SimResult, Simulation
@@ -102,13 +103,21 @@ def test_the_ekf_nees_lies_in_the_95_percent_chi_square_band(runs):
 def test_the_real_time_mhe_localises_as_well_as_the_ekf(runs):
     ekf = _rms(runs['ekf'][:MHE_RUNS])
     mhe = _rms(runs['mhe'])
-    nees = np.mean([_nees(r)[r.after(SETTLED)].mean() for r in runs['mhe']])
+    tests = {name: _nees_test(runs[name][:MHE_RUNS]) for name in ESTIMATORS}
     print(f'\nlocalisation RMS over {MHE_RUNS} seeds: EKF {1e3 * ekf[0]:.3f} mm / '
-          f'{1e3 * ekf[1]:.4f} mrad, MHE (RTI) {1e3 * mhe[0]:.3f} mm / {1e3 * mhe[1]:.4f} mrad,'
-          f' MHE NEES {nees:.3f}')
+          f'{1e3 * ekf[1]:.4f} mrad, MHE (RTI) {1e3 * mhe[0]:.3f} mm / {1e3 * mhe[1]:.4f} mrad;'
+          + ''.join(f'\n{name} {test.describe()}' for name, test in tests.items()))
     assert mhe[0] <= 1.1 * ekf[0]
     assert mhe[1] <= 1.1 * ekf[1]
-    assert 2.0 < nees < 4.0
+    for name, test in tests.items():  # chi-square bounds for the runs' effective samples
+        assert test.verdict == 'consistent', f'{name}: {test.describe()}'
+
+
+def _nees_test(results: list[SimResult]) -> NeesTest:
+    """Test the runs' NEES after the start against its chi-square bounds."""
+    each = [_nees(r)[r.after(SETTLED)] for r in results]
+    return nees_test([e.mean() for e in each], [effective_samples(e) for e in each],
+                     [len(e) for e in each])
 
 
 def _hide_landmarks(start: float, stop: float):
