@@ -43,20 +43,22 @@ class PlanShift:
     Re-sample a plan made at ``t`` at the nodes ``t + tau + k h`` (see module text).
 
     For a given ``tau`` the re-sampling is linear in the plan: ``X' = S_x X``,
-    ``U' = S_u U``.  The two matrices are kept for the last ``tau`` (the control period, in
-    a steady loop), so that a shift costs two small matrix products.
+    ``U' = S_u U``, and each matrix is affine in the fraction ``f`` of an interval that
+    ``tau`` holds beyond its whole intervals: ``S = S_0 + f S_1``.  ``S_0`` and ``S_1`` are
+    kept for the last number of whole intervals, so that a shift costs two blends and two
+    small products whatever ``tau`` is: a node's control period jitters with its timer, and
+    rebuilding the matrices for every new ``tau`` cost more than the rest of the shift.
     """
 
     def __init__(self, n: int, h: float) -> None:
         """Prepare for plans of ``n`` intervals of ``h`` [s]."""
         self.n = n
         self.h = h
-        self._tau: float | None = None
+        self._steps: int | None = None
 
-    def _matrices(self, tau: float) -> None:
+    def _matrices(self, steps: int) -> None:
+        """Build ``S_0`` and ``S_1`` of both matrices for ``steps`` whole intervals."""
         n = self.n
-        steps = int(np.floor(tau / self.h))
-        frac = tau / self.h - steps
         # Extensions by one node / interval: x_{n+1} = 2 x_n - x_{n-1}, u_n = u_{n-1}.
         ex = np.vstack([np.eye(n + 1), np.zeros(n + 1)])
         ex[n + 1, n] = 2.0
@@ -65,18 +67,22 @@ class PlanShift:
         eu = np.vstack([np.eye(n), np.eye(n)[-1:]])
         k = np.arange(n + 1) + steps
         beyond = np.maximum(k - n, 0)[:, None]
-        self._sx = ((1.0 - frac) * ex[np.minimum(k, n)] + frac * ex[np.minimum(k + 1, n + 1)] +
-                    beyond * (ex[n + 1] - ex[n]))
+        low = ex[np.minimum(k, n)]
+        self._x0 = low + beyond * (ex[n + 1] - ex[n])
+        self._x1 = ex[np.minimum(k + 1, n + 1)] - low
         i = np.minimum(np.arange(n) + steps, n)
-        self._su = (1.0 - frac) * eu[i] + frac * eu[np.minimum(i + 1, n)]
-        self._tau = tau
+        self._u0 = eu[i]
+        self._u1 = eu[np.minimum(i + 1, n)] - eu[i]
+        self._steps = steps
 
     def __call__(self, X: np.ndarray, U: np.ndarray, tau: float) -> None:
         """Shift ``X`` (n + 1, 3) and ``U`` (n, 2) by ``tau`` [s] in place."""
-        if tau != self._tau:
-            self._matrices(tau)
-        X[:] = self._sx @ X
-        U[:] = self._su @ U
+        steps = int(np.floor(tau / self.h))
+        frac = tau / self.h - steps
+        if steps != self._steps:
+            self._matrices(steps)
+        X[:] = (self._x0 + frac * self._x1) @ X
+        U[:] = (self._u0 + frac * self._u1) @ U
 
 
 class SideCommitment:
@@ -87,6 +93,7 @@ class SideCommitment:
         self.sides: dict[int, float] = {}
         self.h = float(h)
         self._obstacles = np.zeros((0, 5))
+        self._times = np.zeros((0, 1))  # the nodes' times [s], kept for their number
         self.margin = margin
 
     @property
@@ -121,7 +128,9 @@ class SideCommitment:
         if self._margin <= 0.0 or not len(self._obstacles):
             return 0
         obstacles = self._obstacles
-        times = self.h * np.arange(1, len(X))[:, None]
+        if len(self._times) != len(X) - 1:
+            self._times = self.h * np.arange(1, len(X))[:, None]
+        times = self._times
         cx = obstacles[:, 0] + times * obstacles[:, 3]  # (nodes, obstacles)
         cy = obstacles[:, 1] + times * obstacles[:, 4]
         dx = X[1:, 0:1] - cx
@@ -139,9 +148,9 @@ class SideCommitment:
             radius = obstacles[j, 2]
             r_commit = radius + self._margin
             centre = np.column_stack([cx[:, j], cy[:, j]])
-            q = X[1:, :2] - centre
+            q = np.column_stack([dx[:, j], dy[:, j]])  # X[1:, :2] - centre
             dist = np.sqrt(d2[:, j])
-            along = np.sum(q * heading, axis=1)
+            along = q[:, 0] * heading[:, 0] + q[:, 1] * heading[:, 1]
             hit = (dist < r_commit) & (-along > np.cos(COMMIT_HALF_ANGLE) * dist)
             if not hit.any():
                 continue
