@@ -15,8 +15,9 @@ too optimistic.  So each run's series counts as its *effective* number of indepe
 samples, ``K / tau`` with ``tau = 1 + 2 sum_k rho_k`` its integrated autocorrelation time
 (the sum of the autocorrelations up to the first that is not positive: Geyer's initial
 positive sequence, simplified), the variance of a correlated series' mean; the runs of
-several seeds (independent) add their effective samples, and their pooled mean is weighted
-by them.
+several seeds (independent) add their effective samples.  The pooled mean is the mean of
+every sample (weighting the runs by their effective samples instead would bias it low: a
+run that strays has long-lived errors, so a large NEES and few effective samples).
 """
 
 from __future__ import annotations
@@ -97,13 +98,14 @@ def nees_test(means: Sequence[float], effective: Sequence[float], samples: Seque
     """
     Test runs of one estimator: each run's mean NEES and effective samples (module text).
 
-    Runs without samples (NaN mean) are left out.
+    The pooled mean weights each run by its ``samples`` (by its effective samples when they
+    are not given); runs without samples (NaN mean) are left out.
     """
     m = np.asarray(means, dtype=float)
     e = np.asarray(effective, dtype=float)
-    keep = np.isfinite(m) & (e > 0.0)
+    k = np.asarray(samples, dtype=float) if len(samples) else e
+    keep = np.isfinite(m) & (e > 0.0) & (k > 0.0)
     total = float(e[keep].sum())
-    mean = float(m[keep] @ e[keep] / total) if total > 0.0 else math.nan
+    mean = float(m[keep] @ k[keep] / k[keep].sum()) if total > 0.0 else math.nan
     low, high = nees_bounds(total, dof, confidence)
-    count = int(np.asarray(samples, dtype=int)[keep].sum()) if len(samples) else 0
-    return NeesTest(mean, low, high, total, count)
+    return NeesTest(mean, low, high, total, int(k[keep].sum()) if len(samples) else 0)

@@ -61,8 +61,9 @@ def test_a_covariance_too_small_or_too_large_by_a_factor_below_two_fails(rho):
     assert 1.5 < pessimistic.mean < optimistic.mean < 6.0  # what the old 1.5-6 check passed
 
 
-def test_runs_pool_by_their_effective_samples_and_runs_without_any_are_left_out():
+def test_runs_pool_every_sample_bounds_by_the_effective_ones_and_empty_runs_are_left_out():
     result = nees_test([2.0, 4.0, math.nan], [100.0, 300.0, 0.0], [100, 900, 0])
-    assert result.mean == pytest.approx(3.5) and result.effective == 400.0
+    assert result.mean == pytest.approx(3.8) and result.effective == 400.0
     assert result.samples == 1000 and result.describe().endswith('optimistic')
+    assert nees_test([2.0, 4.0], [100.0, 300.0]).mean == pytest.approx(3.5)  # no counts
     assert nees_test([math.nan], [0.0]).verdict == 'n/a'
