@@ -167,14 +167,10 @@ def run_sweep(scenario: str | Scenario = 'paper', seeds: int = 3, *, estimator: 
     base = SCENARIOS[scenario] if isinstance(scenario, str) else scenario
     points = []
     for margin in margins:
-        case = Case(f'{estimator.upper()}-{margin.controller.upper()}', estimator,
-                    margin.controller)
         for value in margin.values:
-            overrides = {k: dict(v) for k, v in base.overrides.items()}
-            overrides.setdefault(margin.section, {})[margin.name] = value
-            point = Scenario(f'{base.name}, {margin.name} = {value:g}', base.description,
-                             overrides, base.duration)
-            result = run_comparison(point, seeds, cases=[case], builder=builder,
+            case = Case(f'{estimator.upper()}-{margin.controller.upper()}', estimator,
+                        margin.controller, {margin.section: {margin.name: value}})
+            result = run_comparison(base, seeds, cases=[case], builder=builder,
                                     paths=paths, duration=duration, first_seed=first_seed,
                                     workers=workers, progress=progress)
             points.append(SweepPoint(margin, value, result.metrics[case.label]))
