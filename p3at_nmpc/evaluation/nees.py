@@ -18,6 +18,13 @@ positive sequence, simplified), the variance of a correlated series' mean; the r
 several seeds (independent) add their effective samples.  The pooled mean is the mean of
 every sample (weighting the runs by their effective samples instead would bias it low: a
 run that strays has long-lived errors, so a large NEES and few effective samples).
+
+A run's own series cannot show a correlation as long as the run: what makes one seed's
+mean differ from another's as a whole is taken out with the run's mean.  Over 40 seeds of
+the EKF (59 s each) the runs' means spread 0.43, where their effective samples (about 120
+of 590) predict 0.27.  So with three seeds or more the spread of their means gives a
+second count, ``2 mean^2 / (dof var)`` per run (the chi-square's variance matched), and
+the smaller of the two counts sets the bounds.
 """
 
 from __future__ import annotations
@@ -99,7 +106,8 @@ def nees_test(means: Sequence[float], effective: Sequence[float], samples: Seque
     Test runs of one estimator: each run's mean NEES and effective samples (module text).
 
     The pooled mean weights each run by its ``samples`` (by its effective samples when they
-    are not given); runs without samples (NaN mean) are left out.
+    are not given); with three runs or more their spread may lower the effective count
+    (module text); runs without samples (NaN mean) are left out.
     """
     m = np.asarray(means, dtype=float)
     e = np.asarray(effective, dtype=float)
@@ -107,5 +115,8 @@ def nees_test(means: Sequence[float], effective: Sequence[float], samples: Seque
     keep = np.isfinite(m) & (e > 0.0) & (k > 0.0)
     total = float(e[keep].sum())
     mean = float(m[keep] @ k[keep] / k[keep].sum()) if total > 0.0 else math.nan
+    runs = m[keep]
+    if runs.size >= 3 and runs.var(ddof=1) > 0.0:  # the seeds' spread (module text)
+        total = min(total, runs.size * 2.0 * mean * mean / (dof * float(runs.var(ddof=1))))
     low, high = nees_bounds(total, dof, confidence)
     return NeesTest(mean, low, high, total, int(k[keep].sum()) if len(samples) else 0)

@@ -61,6 +61,18 @@ def test_a_covariance_too_small_or_too_large_by_a_factor_below_two_fails(rho):
     assert 1.5 < pessimistic.mean < optimistic.mean < 6.0  # what the old 1.5-6 check passed
 
 
+def test_seeds_that_differ_as_a_whole_widen_the_bounds_their_own_series_would_set():
+    rng = np.random.default_rng(4)
+    # each run's covariance off by its own factor (mean 1): consistent over the seeds, but
+    # a run's series cannot see it
+    runs = [_nees_series(rng, 500) * rng.lognormal(0.0, 0.15) for _ in range(12)]
+    within = sum(effective_samples(r) for r in runs)
+    result = _test(runs)
+    assert result.effective < 0.5 * within  # the spread of the runs' means counts
+    assert result.verdict == 'consistent', result.describe()
+    assert result.mean > nees_bounds(within)[1]  # the runs' own counts: 'optimistic'
+
+
 def test_runs_pool_every_sample_bounds_by_the_effective_ones_and_empty_runs_are_left_out():
     result = nees_test([2.0, 4.0, math.nan], [100.0, 300.0, 0.0], [100, 900, 0])
     assert result.mean == pytest.approx(3.8) and result.effective == 400.0
