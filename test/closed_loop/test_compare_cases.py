@@ -30,7 +30,8 @@ PNG = b'\x89PNG\r\n\x1a\n'
 
 @pytest.fixture(scope='module')
 def paper():
-    return run_comparison('paper', SEEDS, duration=DURATION, workers=2, progress=None)
+    # four seeds: the NEES bounds need the spread of three or more (evaluation/nees.py)
+    return run_comparison('paper', 4, duration=DURATION, workers=2, progress=None)
 
 
 @pytest.mark.slow
