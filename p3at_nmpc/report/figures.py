@@ -7,7 +7,8 @@ The figures of a run in the paper's spirit, and :func:`write_report`.
   panel per case;
 - the controls v and w over time beside the reference's (Fig. 4);
 - the localisation errors in x, y and theta with their 3-sigma bands (Fig. 5);
-- the compute time per step on a log scale with the sample period as a line (Fig. 7).
+- the compute time per step on a log scale with the sample period as a line (Fig. 7);
+- for controllers compared at equal footing, path error against minimum clearance.
 
 Figures are drawn on :class:`matplotlib.figure.Figure` objects with the Agg canvas, never
 through pyplot, so that nothing depends on a display or on global state.
@@ -18,7 +19,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -27,11 +28,13 @@ from matplotlib.patches import Circle
 import numpy as np
 
 from ..config import SharedConfig
-from ..evaluation.metrics import ALL_COLUMNS, compute_metrics, markdown_table, Metrics, World
+from ..evaluation.metrics import (ALL_COLUMNS, compute_metrics, markdown_table, Metrics,
+                                  Summary, World)
 from ..evaluation.run_log import SimResult
 
 __all__ = ['plot_trajectory', 'plot_world', 'trajectory_figure', 'controls_figure',
-           'localisation_figure', 'compute_time_figure', 'comparison_figure', 'write_report',
+           'localisation_figure', 'compute_time_figure', 'comparison_figure', 'sweep_figure',
+           'write_report',
            'write_json', 'FIGURES']
 
 #: The files :func:`write_report` writes beside ``metrics.json`` and ``metrics.md``.
@@ -124,6 +127,35 @@ def comparison_figure(runs: Mapping[str, SimResult], world: World, title: str = 
     return fig
 
 
+def sweep_figure(curves: Mapping[str, Sequence[tuple[Summary, Summary, str]]],
+                 title: str = '') -> Figure:
+    """
+    Return path error against minimum clearance, one curve per controller (equal footing).
+
+    ``curves`` maps a controller to its points: (clearance, path RMS, label of the margin),
+    each a mean with its 95 % interval, drawn as error bars.
+    """
+    fig, axes = _figure(7.0, 4.8)
+    ax = axes[0, 0]
+    for k, (controller, points) in enumerate(curves.items()):
+        points = sorted(points, key=lambda p: p[0].mean)
+        x = [c.mean for c, _, _ in points]
+        y = [r.mean for _, r, _ in points]
+        ax.errorbar(x, y, xerr=[np.nan_to_num(c.half_width) for c, _, _ in points],
+                    yerr=[np.nan_to_num(r.half_width) for _, r, _ in points], fmt='o-',
+                    color=f'C{k}', ms=4, lw=1.0, capsize=2, label=controller)
+        for xi, yi, (_, _, label) in zip(x, y, points):
+            ax.annotate(label, (xi, yi), textcoords='offset points', xytext=(4, 4),
+                        fontsize='x-small', color=f'C{k}')
+    ax.set_xlabel('minimum clearance [m]')
+    ax.set_ylabel('path RMS [m]')
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc='best', fontsize='small')
+    if title:
+        ax.set_title(title)
+    return fig
+
+
 def controls_figure(run: SimResult, title: str = '') -> Figure:
     """Return the commanded v and w over time beside the reference's vr and wr (Fig. 4)."""
     fig, axes = _figure(7.5, 5.0, 2, 1, sharex=True)
@@ -174,18 +206,25 @@ def _robust_limit(error: np.ndarray, band: np.ndarray) -> float:
 
 
 def compute_time_figure(run: SimResult, title: str = '') -> Figure:
-    """Return the controller's and estimator's time per step, log scale, with dt (Fig. 7)."""
+    """
+    Return the controller's and estimator's time per step, log scale, with dt (Fig. 7).
+
+    The controller's every step when the run has them (``step_time``), else the samples
+    that report one.
+    """
     fig, axes = _figure(7.5, 4.0)
     ax = axes[0, 0]
     shown = False
-    for series, label, color in ((run.solve_time, 'controller', 'C0'),
-                                 (run.update_time, 'estimator', 'C2')):
+    controller = ((run.step_t, run.step_time, 'controller', 'steps') if run.step_time.size
+                  else (run.t, run.solve_time, 'controller', 'samples'))
+    for t, series, label, unit, color in (
+            (*controller, 'C0'), (run.t, run.update_time, 'estimator', 'samples', 'C2')):
         have = np.isfinite(series) & (series > 0.0)
         if not have.any():
             continue
         sparse = have.sum() < 0.5 * len(series)
-        ax.plot(run.t[have], 1e3 * series[have], '.' if sparse else '-', color=color, lw=0.8,
-                ms=3, label=f'{label} ({int(have.sum())} of {len(series)} steps)')
+        ax.plot(t[have], 1e3 * series[have], '.' if sparse else '-', color=color, lw=0.8,
+                ms=3, label=f'{label} ({int(have.sum())} of {len(series)} {unit})')
         shown = True
     if len(run.t) > 1:
         dt = float(np.median(np.diff(run.t)))
@@ -233,7 +272,7 @@ def write_report(run: SimResult, out_dir: str | os.PathLike[str], title: str,
 
 def _metrics_markdown(title: str, metrics: Metrics, transient: float) -> str:
     notes = (f'Errors over t >= {transient:g} s; compute time over {metrics.compute_samples} '
-             f'of {metrics.samples} steps.')
+             f'control steps ({metrics.samples} samples).')
     table = markdown_table({title: metrics}, columns=ALL_COLUMNS, transpose=True)
     return f'# {title}\n\n{notes}\n\n{table}\n\n' + '\n'.join(
         f'![{name[:-4]}]({name})' for name in FIGURES)
