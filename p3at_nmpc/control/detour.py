@@ -35,6 +35,12 @@ The path runs in polar coordinates ``(rho, phi)`` about ``p_o``:
 
 Position and velocity equal the robot's at ``t1`` and the nominal's at ``t2``, so the law (24)
 is kicked neither when the detour starts nor when the reference resumes.
+
+The same idea hands the robot to the DFL from another controller (the hybrid's NMPC, which
+leaves the robot some decimetres behind its reference past an obstacle): a :class:`Rejoin`
+(:func:`plan_rejoin`) runs from the robot's position and velocity at ``t1`` to the nominal's
+at ``t2``, a cubic Hermite curve in x and y, so that the law starts on its target instead of
+pulling at the whole error with its lightly damped gains.
 """
 
 from __future__ import annotations
@@ -47,7 +53,8 @@ import numpy as np
 
 from ..obstacles import Obstacle
 
-__all__ = ['Detour', 'needs_detour', 'plan_detour', 'segment_distance']
+__all__ = ['Detour', 'Rejoin', 'needs_detour', 'plan_detour', 'plan_rejoin',
+           'segment_distance']
 
 #: ``times (K,) -> (positions (K, 2), velocities (K, 2))`` of the nominal reference.
 Nominal = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -117,6 +124,33 @@ class _Ramp:
         b, b_u, b_uu = _hermite(u / self.length, 1.0, 0.0, self.length * self.slope, 0.0)
         return (self.height * b, self.height * b_u / self.length,
                 self.height * b_uu / self.length ** 2)
+
+
+@dataclass(frozen=True)
+class Rejoin:
+    """A reference from the robot's state at ``t1`` to the nominal's at ``t2`` (module text)."""
+
+    t1: float
+    t2: float
+    start: tuple[float, float, float, float]  # x, y, x', y' at t1 [m, m/s]
+    end: tuple[float, float, float, float]  # the nominal's at t2
+
+    def point(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity and acceleration (each (2,)) of the path at time ``t``."""
+        span = self.t2 - self.t1
+        s = min(max((t - self.t1) / span, 0.0), 1.0)
+        out = [_hermite(s, self.start[i], self.end[i], self.start[2 + i] * span,
+                        self.end[2 + i] * span) for i in (0, 1)]
+        return (np.array([out[0][0], out[1][0]]), np.array([out[0][1], out[1][1]]) / span,
+                np.array([out[0][2], out[1][2]]) / span ** 2)
+
+
+def plan_rejoin(robot: np.ndarray, velocity: np.ndarray, nominal: Nominal, t: float,
+                duration: float) -> Rejoin:
+    """Return the :class:`Rejoin` from the robot at ``t`` to the nominal at ``t + duration``."""
+    (p2,), (v2,) = nominal(np.array([t + duration]))
+    return Rejoin(float(t), float(t + duration), (*map(float, robot), *map(float, velocity)),
+                  (*map(float, p2), *map(float, v2)))
 
 
 def _hermite(s: float, p0: float, p1: float, m0: float, m1: float

@@ -31,6 +31,13 @@ overshoots the detour circle inwards by some centimetres.
 
 The loop's safety check may slow a command (:mod:`.safety`); :meth:`DflController.applied`
 then sets ``xi`` to the speed really sent, so that the compensator does not wind up.
+
+For the hybrid (:mod:`.hybrid`): :meth:`DflController.take_over` continues from the command
+another controller sent (``xi`` = its speed, no step in ``v``) along a rejoin path from the
+robot's state to the nominal (:class:`.detour.Rejoin`; a detour, if one becomes due, comes
+first), and
+:meth:`DflController.predict` simulates the DFL-controlled robot over a horizon (the NMPC's
+warm start), leaving the controller as it was.
 """
 
 from __future__ import annotations
@@ -42,10 +49,11 @@ from typing import Sequence
 
 import numpy as np
 
-from .detour import Detour, needs_detour, plan_detour, segment_distance
+from .detour import Detour, needs_detour, plan_detour, plan_rejoin, Rejoin, segment_distance
 from .guards import valid_input
 from ..config import param, SharedConfig
 from ..interfaces import ControlInfo
+from ..model import rk4_np
 from ..obstacles import Obstacle, obstacles_from_config, same_obstacles
 from ..trajectory import make_trajectory, Trajectory
 
@@ -94,6 +102,7 @@ class DflController:
         self._t: float | None = None
         self.detour: Detour | None = None
         self._detoured: Obstacle | None = None  # the obstacle of the detour
+        self.rejoin: Rejoin | None = None
 
     def update_config(self, config: DflConfig) -> None:
         """Apply a runtime change of the gains, the guard or the detour sizes."""
@@ -114,6 +123,7 @@ class DflController:
         self._t = None  # its time starts afresh
         self.detour = None
         self._detoured = None
+        self.rejoin = None
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
         """
@@ -174,9 +184,56 @@ class DflController:
         v_min, v_max, _ = self.limits
         self._xi = min(max(float(u[0]), v_min, self.config.xi_min), v_max)
 
+    def take_over(self, u: np.ndarray, pose: np.ndarray, t: float, rejoin: float) -> None:
+        """
+        Continue from the command ``u`` another controller sent at ``t``: ``xi = v``.
+
+        The compensator starts at rest (``xi' = 0`` until the next sample), without a detour,
+        and tracks a :class:`.detour.Rejoin` from ``pose`` at that speed to the nominal
+        ``rejoin`` seconds on (0: the nominal at once), so that the next :meth:`compute` at
+        ``t`` commands the same ``v`` and starts on its target.
+        """
+        self.applied(u)
+        self._xi_dot = 0.0
+        self._t = float(t)
+        self.detour = None
+        self._detoured = None
+        self.rejoin = None
+        if rejoin > 0.0:
+            heading = np.array([math.cos(pose[2]), math.sin(pose[2])])
+            self.rejoin = plan_rejoin(np.asarray(pose[:2], dtype=float), self._xi * heading,
+                                      self._nominal, t, rejoin)
+
+    def predict(self, pose: np.ndarray, t: float, h: float, steps: int,
+                substeps: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Simulate the DFL-controlled robot (1) from ``pose`` at ``t``, ``steps`` intervals of ``h``.
+
+        Returns the poses at the interval ends (``steps + 1``, 3), heading unwrapped, and the
+        controls (``steps``, 2), each the mean of the commands of its ``substeps`` samples
+        (RK4 over each).  The controller's state is the same afterwards as before.
+        """
+        saved = (self._xi, self._xi_dot, self._t, self.detour, self._detoured, self.rejoin)
+        poses = np.empty((steps + 1, 3))
+        controls = np.zeros((steps, 2))
+        x = np.array(pose, dtype=float).reshape(3)
+        poses[0] = x
+        tau = h / substeps
+        try:
+            for k in range(steps):
+                for j in range(substeps):
+                    u, _ = self.compute(x, t + (k * substeps + j) * tau)
+                    x = rk4_np(x, u, tau)
+                    controls[k] += u / substeps
+                poses[k + 1] = x
+        finally:
+            (self._xi, self._xi_dot, self._t, self.detour, self._detoured,
+             self.rejoin) = saved
+        return poses, controls
+
     def _target(self, t: float, ref, pose: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Return the point (24) tracks at ``t``: the detour's while one is on, or the nominal."""
+        """Return the point (24) tracks at ``t``: the detour's, the rejoin's or the nominal."""
         d1, d2 = self.config.detour_d1, self.config.detour_d2
         robot = pose[:2]
         heading = np.array([np.cos(pose[2]), np.sin(pose[2])])
@@ -190,7 +247,11 @@ class DflController:
                 self.detour = None  # the robot lags: plan again from where it is
             else:
                 return target
-        nominal = np.array([ref.x, ref.y], dtype=float)
+        if self.rejoin is not None and t > self.rejoin.t2:
+            self.rejoin = None
+        rejoining = self.rejoin.point(t) if self.rejoin is not None else None
+        nominal = (rejoining[0] if rejoining is not None else
+                   np.array([ref.x, ref.y], dtype=float))
         speed = max(float(ref.v), self.config.xi_min)
         for obstacle in sorted(self.obstacles, key=lambda o: np.hypot(*(robot - o.center))):
             gap = max(d1, obstacle.backoff)  # never inside the inflated obstacle
@@ -199,7 +260,10 @@ class DflController:
                                           t, gap, d2, speed)
                 if self.detour is not None:
                     self._detoured = obstacle
+                    self.rejoin = None
                     return self.detour.point(t)
+        if rejoining is not None:
+            return rejoining
         return (nominal, np.array([ref.dx, ref.dy], dtype=float),
                 np.array([ref.ddx, ref.ddy], dtype=float))
 

@@ -181,6 +181,16 @@ class NmpcController:
         """Return the prediction horizon T_H [s]."""
         return self.ocp.spec.horizon
 
+    @property
+    def max_obstacles(self) -> int:
+        """Return how many obstacles the built OCP takes (``max_obstacles``)."""
+        return self.config.max_obstacles
+
+    @property
+    def max_fallback_steps(self) -> int:
+        """Return how many failed samples follow the previous plan before a stop."""
+        return self.config.max_fallback_steps
+
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
         """
         Replace the obstacles (ValueError beyond ``max_obstacles``); nothing is rebuilt.
@@ -236,6 +246,32 @@ class NmpcController:
         self._commit.reset()
         if self._converged is not None:
             self._converged.reset()
+
+    def warm_start(self, X: np.ndarray, U: np.ndarray, t: float) -> None:
+        """
+        Take ``X`` (N + 1, 3) and ``U`` (N, 2) as the plan made at ``t``, with zero slacks.
+
+        The next :meth:`compute` starts its iteration from it (shifted to its time) instead
+        of from the reference: the hybrid's bumpless transfer hands over the DFL's prediction
+        (:mod:`.hybrid`).  Sides committed to are forgotten.
+        """
+        n = self.ocp.spec.horizon_steps
+        X = np.asarray(X, dtype=float)
+        U = np.asarray(U, dtype=float)
+        if X.shape != (n + 1, 3) or U.shape != (n, 2):
+            raise ValueError(f'a warm start needs X ({n + 1}, 3) and U ({n}, 2), got '
+                             f'{X.shape} and {U.shape}')
+        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(U))):
+            raise ValueError('a warm start must be finite')
+        v_min, v_max, w_max = self.limits
+        self._plan[:3 * (n + 1)] = X.reshape(-1)
+        self._plan[3 * (n + 1):3 * (n + 1) + 2 * n] = np.column_stack(
+            [np.clip(U[:, 0], v_min, v_max), np.clip(U[:, 1], -w_max, w_max)]).reshape(-1)
+        self._plan[3 * (n + 1) + 2 * n:] = 0.0
+        self._plan_t = float(t)
+        self._has_plan = True
+        self._fallback = 0
+        self._commit.reset()
 
     def inject_failure(self, samples: int = 1) -> None:
         """Test hook: make the next ``samples`` solves fail (a NaN in their input)."""

@@ -3,7 +3,7 @@
 from hypothesis import given, settings
 from hypothesis import strategies as st
 import numpy as np
-from p3at_nmpc.control.detour import needs_detour, plan_detour, segment_distance
+from p3at_nmpc.control.detour import needs_detour, plan_detour, plan_rejoin, segment_distance
 from p3at_nmpc.obstacles import Obstacle
 from p3at_nmpc.trajectory import Circle
 import pytest
@@ -129,3 +129,20 @@ def test_detour_derivatives_are_consistent(s, offset, turn):
     sides = np.stack([a_minus, a, a_plus])
     assert np.all(quotient >= sides.min(axis=0) - 1e-3)
     assert np.all(quotient <= sides.max(axis=0) + 1e-3)
+
+
+def test_a_rejoin_runs_from_the_robot_state_to_the_nominal_state():
+    def nominal(times):
+        return (np.column_stack([0.5 * times, np.zeros_like(times)]),
+                np.column_stack([np.full_like(times, 0.5), np.zeros_like(times)]))
+
+    rejoin = plan_rejoin(np.array([0.0, -0.3]), np.array([0.4, 0.1]), nominal, 1.0, 2.0)
+    p, v, _ = rejoin.point(1.0)
+    np.testing.assert_allclose(np.concatenate([p, v]), [0.0, -0.3, 0.4, 0.1], atol=1e-12)
+    p, v, _ = rejoin.point(3.0)
+    np.testing.assert_allclose(np.concatenate([p, v]), [1.5, 0.0, 0.5, 0.0], atol=1e-12)
+    # Halfway the acceleration is what the cubic needs (finite differences of the position).
+    h = 1e-4
+    p0, p1, p2 = (rejoin.point(2.0 + d)[0] for d in (-h, 0.0, h))
+    np.testing.assert_allclose(rejoin.point(2.0)[2], (p2 - 2 * p1 + p0) / h ** 2, atol=1e-5)
+    np.testing.assert_allclose(rejoin.point(5.0)[0], [1.5, 0.0])  # held at the end

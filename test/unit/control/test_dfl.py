@@ -51,3 +51,33 @@ def test_the_compensator_follows_the_command_really_sent():
     controller.applied(np.array([0.0, 1.0]))
     u, _ = controller.compute(np.array([2.0, 0.0, np.pi / 2]), 0.0)
     assert u[0] == pytest.approx(DflConfig().xi_min)  # xi was set to the 0 sent (guarded)
+
+
+def test_predict_follows_the_unicycle_and_leaves_the_controller_as_it_was():
+    controller = DflController(DflConfig(), CIRCLE)
+    pose = np.array([2.3, 0.0, 1.77])
+    controller.compute(pose, 0.0)
+    poses, controls = controller.predict(pose, 0.1, 0.25, 20, 3)
+    assert poses.shape == (21, 3) and controls.shape == (20, 2)
+    np.testing.assert_array_equal(poses[0], pose)
+    ref = CIRCLE(0.1 + 0.25 * 20)
+    assert np.hypot(poses[-1, 0] - ref.x, poses[-1, 1] - ref.y) < 0.1  # it converges
+    twin = DflController(DflConfig(), CIRCLE)
+    twin.compute(pose, 0.0)
+    np.testing.assert_array_equal(controller.compute(pose, 0.1)[0], twin.compute(pose, 0.1)[0])
+
+
+def test_take_over_continues_the_speed_sent_and_rejoins_the_reference_on_time():
+    controller = DflController(DflConfig(), CIRCLE)
+    controller.compute(np.array([2.0, 0.0, np.pi / 2]), 0.0)
+    behind = CIRCLE(9.6)  # the robot 0.2 m of arc behind the reference at t = 10
+    pose = np.array([behind.x, behind.y, behind.theta])
+    controller.take_over(np.array([0.42, 0.1]), pose, 10.0, 2.0)
+    u, _ = controller.compute(pose, 10.0)
+    assert u[0] == pytest.approx(0.42)  # xi = the speed sent: no step
+    target = controller.rejoin.point(10.0)
+    np.testing.assert_allclose(target[0], pose[:2], atol=1e-12)  # it starts on the robot
+    end = CIRCLE(12.0)
+    np.testing.assert_allclose(controller.rejoin.point(12.0)[0], [end.x, end.y], atol=1e-12)
+    controller.take_over(np.array([0.42, 0.1]), pose, 10.0, 0.0)
+    assert controller.rejoin is None  # 0: the nominal at once

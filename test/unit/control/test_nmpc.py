@@ -6,6 +6,7 @@ from p3at_nmpc.control.nmpc import NmpcConfig, NmpcController
 from p3at_nmpc.interfaces import Controller
 from p3at_nmpc.obstacles import Obstacle
 from p3at_nmpc.trajectory import Waypoints
+import pytest
 
 VM = NmpcConfig(codegen=False)
 
@@ -95,3 +96,24 @@ def test_a_moving_obstacle_is_avoided_where_it_will_be_not_where_it_is():
     assert gaps.min() > -0.01 and info.max_slack < 1e-3
     assert detour > 0.1  # it reacted to where the obstacle will be
     assert np.abs(standing[:, 1]).max() < 0.02  # standing where it is, it is no matter
+
+
+def test_a_warm_start_is_where_the_next_iteration_starts():
+    shared = SharedConfig(obstacles_x=(), obstacles_y=(), obstacles_radius=())
+    controller = NmpcController.from_shared(NmpcConfig(), shared)
+    pose = np.array(shared.initial_pose)
+    u, info = controller.compute(pose, 0.0)
+    for _ in range(30):  # iterated from its own predicted poses, at one sample
+        controller.warm_start(info.predicted, np.tile(u, (20, 1)), 0.0)
+        u, info = controller.compute(pose, 0.0)
+    plan, first = info.predicted, u  # near the solution of this sample's OCP
+    controller.reset()
+    cold, _ = controller.compute(pose, 0.0)
+    controller.reset()
+    controller.warm_start(plan, np.tile(first, (20, 1)), 0.0)
+    warm, _ = controller.compute(pose, 0.0)
+    assert np.abs(warm - first).max() < np.abs(cold - first).max()
+    with pytest.raises(ValueError, match=r'X \(21, 3\) and U \(20, 2\)'):
+        controller.warm_start(plan[:5], np.zeros((20, 2)), 0.0)
+    with pytest.raises(ValueError, match='finite'):
+        controller.warm_start(np.full((21, 3), np.nan), np.zeros((20, 2)), 0.0)
