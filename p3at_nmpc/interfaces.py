@@ -59,7 +59,8 @@ class ControlInfo:
     What a controller reports about one step (published in the diagnostics).
 
     ``predicted`` is the predicted world-frame trajectory (N + 1, 3), empty for controllers
-    without a prediction; ``status`` is a short solver status word.
+    without a prediction; ``status`` is a short solver status word; ``mode`` the law of a
+    controller that switches between laws (the hybrid: ``dfl`` or ``nmpc``), '' for one law.
     """
 
     solve_time: float = 0.0  # [s] wall time of this step
@@ -70,6 +71,7 @@ class ControlInfo:
     predicted: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     reference: np.ndarray = field(default_factory=lambda: np.zeros(5))  # x, y, th, vr, wr
     active_detour: bool = False
+    mode: str = ''
 
 
 @runtime_checkable

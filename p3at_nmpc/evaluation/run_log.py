@@ -15,6 +15,8 @@ the metrics of a simulated run and of a recorded one are computed the same way:
   it arrive within the sample when the loop's latency is below dt); a step or an update is
   an event that fills the sample whose interval holds its time, and samples without one keep
   NaN (times, slack), 0 (fallback steps) and '' (status);
+- ``modes``: the law of a switching controller (the hybrid: ``dfl``, ``nmpc``) from a time on,
+  held like the commands ('' before the first, and for controllers of one law);
 - ``references``: the controller's nominal reference at its ticks, interpolated at the
   samples (the controller's timer is not in phase with the plant's samples; holding the
   latest reference would pair a true pose with a reference up to one period older);
@@ -58,6 +60,7 @@ class SimResult:
     status: list[str] = field(default_factory=list)
     max_slack: np.ndarray = field(default_factory=lambda: np.zeros(0))
     fallback_steps: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    mode: list[str] = field(default_factory=list)  # a switching controller's law ('' none)
     collisions: int = 0
     start: float = 0.0  # [s] the first sample's time on the run's clock
 
@@ -105,6 +108,7 @@ class RunLog:
         self.references = _Stream()  # [xr, yr, thr, vr, wr]
         self.steps = _Stream()  # (solve time [s], max slack, fallback steps, status)
         self.updates = _Stream()  # update time [s]
+        self.modes = _Stream()  # a switching controller's law from this time on
         self.plant_minima = _Stream()  # the plant's running minimum clearance [m]
         self.collisions: int | None = None
 
@@ -127,6 +131,8 @@ class RunLog:
         _fill(P, held, [v[1] for v in values])
         times, values = self.commands.ordered()
         _fill(u, _hold(times, ends), values)
+        times, values = self.modes.ordered()
+        mode = [values[k] if k >= 0 else '' for k in _hold(times, ends)]
         covered = _interpolate(reference, stamps, *self.references.ordered())
         solve_time = np.full(n, np.nan)
         max_slack = np.full(n, np.nan)
@@ -153,7 +159,8 @@ class RunLog:
             t=stamps[run] - stamps[run][0], x_true=x_true[run], x_hat=x_hat[run], P=P[run],
             u=u[run], reference=reference[run], solve_time=solve_time[run],
             update_time=update_time[run], clearance=gaps[run], status=status[run],
-            max_slack=max_slack[run], fallback_steps=fallback[run], collisions=collisions,
+            max_slack=max_slack[run], fallback_steps=fallback[run], mode=mode[run],
+            collisions=collisions,
             start=float(stamps[run][0]))
 
     def _clearance(self, x_true: np.ndarray, stamps: np.ndarray, ends: np.ndarray,

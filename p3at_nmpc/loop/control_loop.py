@@ -40,7 +40,9 @@ goes unseen between two), ``deadline_misses`` (steps whose compute took longer t
 ``infeasible_steps``, ``safety_interventions`` and ``tracking_stops`` (since start),
 ``tracking_error_m`` (last step: estimate against the nominal reference) and, with
 obstacles, ``estimate_clearance_m`` (the least clearance of the estimate since the last
-publication; negative: inside an obstacle).  The level is the worst that applies:
+publication; negative: inside an obstacle); for a controller that switches laws (the
+hybrid), ``mode`` and its switch counts and times (:mod:`.modes`).  The level is the worst
+that applies:
 
 - ERROR: a hold that is an error (another publisher on ``cmd_vel``); since the last
   publication, the estimate was inside an obstacle (clearance < 0); or it was inside an
@@ -68,6 +70,7 @@ from typing import Any
 import numpy as np
 
 from .commands import CommandHistory
+from .modes import ModeLog
 from .path_follower import FOLLOWING, PathFollower, PathLimits
 from .perception_loop import PerceptionLoop
 from .status import Log, NullLog, Status, worst
@@ -223,6 +226,7 @@ class ControlLoop:
         self.deadline_misses = 0
         self.infeasible_steps = 0
         self.safety_interventions = 0
+        self.modes = ModeLog(self.dt)
         self._waiting = 'no odometry yet'
         self._holds: dict[str, tuple[str, bool]] = {}  # cause: (reason, is an error)
         self._published_level = 0
@@ -245,7 +249,7 @@ class ControlLoop:
         self.safety.set_obstacles(self.controller.obstacles)
 
     def _obstacle_limit(self) -> int | None:
-        return getattr(getattr(self.controller, 'config', None), 'max_obstacles', None)
+        return getattr(self.controller, 'max_obstacles', None)
 
     def configure_perception(self, config: PerceptionConfig) -> None:
         """Take a runtime change of the perception parameters."""
@@ -403,6 +407,7 @@ class ControlLoop:
             self._note_intervention(intervention, u)
         self.info = info
         self._note(info)
+        self.modes.note(info.mode, now)
         self.history.record(now, u)
         alarm = self._published_level != 2 and self._level() == 2
         return Tick(u, info, alarm, route_changed)
@@ -548,7 +553,7 @@ class ControlLoop:
                 self.follower.crossed:
             warnings.append(f'the route runs through obstacle(s) {self.follower.crossed}: '
                             '(19) keeps the robot out')
-        limit = getattr(getattr(self.controller, 'config', None), 'max_fallback_steps', None)
+        limit = getattr(self.controller, 'max_fallback_steps', None)
         if self._waiting:
             warnings.insert(0, f'{self._waiting}: commanding zero velocity')
         elif info is not None and info.status == 'invalid_input':
@@ -588,6 +593,7 @@ class ControlLoop:
         }
         if math.isfinite(self._least_clearance):
             values['estimate_clearance_m'] = round(self._least_clearance, 4)
+        values.update(self.modes.values())
         if self.perception is not None:
             values.update(self.perception.values())
         ok = 'tracking'

@@ -245,6 +245,8 @@ class Simulation:
             info = tick.info
             self.log.steps.add(t, (info.solve_time, info.max_slack, info.fallback_steps,
                                    info.status))
+            if info.mode:
+                self.log.modes.add(t, info.mode)
         if tick.reference is not None:
             self.log.references.add(t, tick.reference)
         self._send('cmd_plant', t, lambda now: self.plant_loop.on_command(u, now))

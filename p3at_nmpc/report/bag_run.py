@@ -16,7 +16,9 @@ Topics (docs/design.md section 4, relative to ``namespace`` except ``/diagnostic
 - ``/diagnostics``: per-step figures of the node statuses, recognised by their keys
   (``solve_time_ms``: a controller; ``update_time_ms``: an estimator; ``min_clearance_m``:
   the plant's running minimum over every integration step), so that any controller or
-  estimator node is understood;
+  estimator node is understood; a switching controller's ``mode`` is taken from
+  ``mode_since_s`` (node clock), so that each switch is placed where it happened, not at the
+  next status;
 - ``world/markers``: obstacles (namespace ``obstacles``, CYLINDER, scale.x = diameter) and
   landmarks (namespace ``landmarks``) as they stand at the end of the bag.
 
@@ -202,6 +204,10 @@ def read_run(bag_dir: str | os.PathLike[str], namespace: str = '',
                                   _number(values, 'max_slack'),
                                   int(np.nan_to_num(_number(values, 'fallback_steps'))),
                                   values.get('status', '')))
+            if values.get('mode'):
+                since = _number(values, 'mode_since_s')
+                at = (since * 1e9 - epoch) * 1e-9 if math.isfinite(since) else t
+                log.modes.add(min(at, t), values['mode'])
             if 'update_time_ms' in values:
                 log.updates.add(t, 1e-3 * _number(values, 'update_time_ms'))
             if 'min_clearance_m' in values:

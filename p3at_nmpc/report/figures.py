@@ -7,6 +7,9 @@ The figures of a run in the paper's spirit, and :func:`write_report`.
 - the localisation errors in x, y and theta with their 3-sigma bands (Fig. 5);
 - the compute time per step on a log scale with the sample period as a line (Fig. 7).
 
+A run of a switching controller (the hybrid) has its modes shaded: a wide pale band under the
+true path and behind the controls, one colour per mode (:data:`MODE_COLOURS`).
+
 Figures are drawn on :class:`matplotlib.figure.Figure` objects with the Agg canvas, never
 through pyplot, so that nothing depends on a display or on global state.
 """
@@ -34,6 +37,46 @@ __all__ = ['plot_trajectory', 'trajectory_figure', 'controls_figure', 'localisat
 #: The files :func:`write_report` writes beside ``metrics.json`` and ``metrics.md``.
 FIGURES = ('trajectory.png', 'controls.png', 'localisation.png', 'compute_time.png')
 
+#: Shading of a switching controller's modes (any other mode: C4).
+MODE_COLOURS = {'dfl': 'C2', 'nmpc': 'C1'}
+
+
+def mode_spans(run: SimResult) -> list[tuple[int, int, str]]:
+    """Return the runs of samples in one mode, ``(first, last + 1, mode)``, '' left out."""
+    spans: list[tuple[int, int, str]] = []
+    start = 0
+    for k in range(1, len(run.mode) + 1):
+        if k == len(run.mode) or run.mode[k] != run.mode[start]:
+            if run.mode[start]:
+                spans.append((start, k, run.mode[start]))
+            start = k
+    return spans
+
+
+def _mode_colour(mode: str) -> str:
+    return MODE_COLOURS.get(mode, 'C4')
+
+
+def _shade_path(ax: Axes, run: SimResult) -> None:
+    """Draw a wide pale band under the true path in each mode."""
+    labelled: set[str] = set()
+    for first, end, mode in mode_spans(run):
+        ax.plot(run.x_true[first:min(end + 1, len(run.t)), 0],
+                run.x_true[first:min(end + 1, len(run.t)), 1], color=_mode_colour(mode),
+                lw=7.0, alpha=0.25, solid_capstyle='butt',
+                label=f'{mode.upper()} mode' if mode not in labelled else None)
+        labelled.add(mode)
+
+
+def _shade_time(ax: Axes, run: SimResult, legend: bool) -> None:
+    """Shade the time axis behind each mode."""
+    labelled: set[str] = set()
+    for first, end, mode in mode_spans(run):
+        until = run.t[end] if end < len(run.t) else run.t[-1]
+        ax.axvspan(run.t[first], until, color=_mode_colour(mode), alpha=0.15, lw=0,
+                   label=f'{mode.upper()} mode' if legend and mode not in labelled else None)
+        labelled.add(mode)
+
 
 def _figure(width: float, height: float, rows: int = 1, cols: int = 1,
             **kwargs: Any) -> tuple[Figure, Any]:
@@ -45,6 +88,7 @@ def _figure(width: float, height: float, rows: int = 1, cols: int = 1,
 def plot_trajectory(ax: Axes, run: SimResult, world: World, title: str = '',
                     legend: bool = True) -> None:
     """Draw the true and estimated paths, the reference, obstacles and landmarks on ``ax``."""
+    _shade_path(ax, run)
     ax.plot(run.reference[:, 0], run.reference[:, 1], '--', color='0.45', lw=1.0,
             label='reference')
     if np.isfinite(run.x_hat).any():
@@ -97,6 +141,7 @@ def controls_figure(run: SimResult, title: str = '') -> Figure:
     fig, axes = _figure(7.5, 5.0, 2, 1, sharex=True)
     for column, (name, unit) in enumerate((('v', 'm/s'), (r'\omega', 'rad/s'))):
         ax = axes[column, 0]
+        _shade_time(ax, run, legend=column == 0)
         ax.plot(run.t, run.reference[:, 3 + column], '--', color='0.45', lw=1.0,
                 label=f'reference ${name}_r$')
         ax.step(run.t, run.u[:, column], where='post', color='C0', lw=1.0,
