@@ -30,6 +30,7 @@ setup(
             'mhe_node = p3at_nmpc.ros.mhe_node:main',
             'nmpc_node = p3at_nmpc.ros.nmpc_node:main',
             'dfl_node = p3at_nmpc.ros.dfl_node:main',
+            'hybrid_node = p3at_nmpc.ros.hybrid_node:main',
             'recorder_node = p3at_nmpc.ros.recorder_node:main',
             'p3at = p3at_nmpc.app.cli:main',
         ],

@@ -309,6 +309,105 @@
     detour_d1: 0.2
     detour_d2: 0.5
 
+/**/hybrid_controller:
+  ros__parameters:
+    # As for the NMPC [s].
+    odom_timeout: 0.5
+    # As for the NMPC: WARN, then ERROR and stop, when the tracking error stays above these
+    # bounds for tracking_error_time [m, m, s].
+    tracking_error_warn: 0.5
+    tracking_error_stop: 1.0
+    tracking_error_time: 3.0
+    # As for the NMPC.
+    latency_compensation: true
+    safety.lookahead: 0.3
+    goal_tolerance: 0.1
+    goal_yaw_tolerance: 0.0
+    path.w_fraction: 0.8
+    path.max_poses: 10000
+    path.max_length: 1000.0
+    path.use_stamps: false
+    path.file: ''
+    # As for the NMPC.
+    obstacles.from_scan: false
+    obstacles.scan.max_range: 8.0
+    obstacles.scan.range_sigma: 0.01
+    obstacles.scan.breakpoint_lambda: 0.1745329252
+    obstacles.scan.min_points: 4
+    obstacles.scan.radius_min: 0.05
+    obstacles.scan.radius_max: 1.2
+    obstacles.scan.fit_tolerance: 0.03
+    obstacles.scan.wall_sigmas: 4.5
+    obstacles.scan.gate: 0.5
+    obstacles.scan.min_hits: 3
+    obstacles.scan.timeout: 1.0
+    obstacles.scan.accel_sigma: 1.0
+    obstacles.scan.centre_sigma: 0.03
+    obstacles.scan.initial_speed_sigma: 1.0
+    obstacles.scan.min_speed: 0.1
+    obstacles.scan.radius_window: 20
+    obstacles.scan.merge_margin: 0.2
+    # Prediction horizon T_H = horizon_steps * horizon_dt: the paper's real robot used
+    # N = 20 intervals of 0.25 s (5 s). The shooting grid is independent of the control
+    # period dt; the warm start is shifted by interpolation.
+    horizon_steps: 20
+    horizon_dt: 0.25
+    # RK4 steps per shooting interval.
+    integrator_steps: 2
+    # M of (23) on the error state [xe, ye, te] (paper: diag(10, 10, 0.01)).
+    state_weight: [10.0, 10.0, 0.01]
+    # L of (23) on the error controls [u1e, u2e] (paper: diag(10, 10)).
+    control_weight: [10.0, 10.0]
+    # W of (23) on each obstacle's slack S_i of (19): high, so that S_i = 0 whenever
+    # avoidance is feasible (paper: 200000).
+    slack_weight: 200000.0
+    # Obstacle slots of the compiled problem: up to this many obstacles without rebuilding.
+    max_obstacles: 4
+    # rti: one Gauss-Newton real-time iteration per sample (condensed QP, DAQP);
+    # ipopt | fatrop: every sample solved to convergence (a reference, slower).
+    solver: rti
+    # Compile the RTI to C once (cached in ~/.cache/p3at_nmpc); false: the CasADi VM.
+    codegen: true
+    # After a failed solve, follow the shifted previous plan for at most this many samples,
+    # then command zero velocity.
+    max_fallback_steps: 5
+    # Commit the warm start to one side of an obstacle on the path when the prediction comes
+    # within this margin beyond r_o (1 + eps) [m]; 0 turns it off. Keeps short horizons
+    # from stalling in front of an obstacle.
+    commit_margin: 0.2
+    # A solution whose slack exceeds what the back-off absorbs (1 - 1/(1 + eps)^2) runs into
+    # the obstacle: if within this time it would take the robot into an inflated obstacle
+    # (or deeper into one it is in), command zero velocity (status infeasible, ERROR) [s].
+    # Farther infeasibilities are re-planned; the first shooting interval is always checked.
+    avoidance_lookahead: 0.5
+    # As for the DFL (which runs while no obstacle matters; its detour is the fallback).
+    # Proportional and derivative gains of (24) (paper: 1.5 and 0.7).
+    kp: 1.5
+    kd: 0.7
+    # Lower bound on xi = v [m/s]: the guard for w = (...) / xi in (24).
+    xi_min: 0.05
+    # Fig. 2 detour, planned from the robot's state when it comes within r_o + d1 + d2 of an
+    # obstacle in its way: round the circle of radius r_o + d1 (at least r_o (1 + eps)) [m].
+    detour_d1: 0.2
+    detour_d2: 0.5
+    # The switch (docs/design.md, section 7): an obstacle matters when the reference, or the
+    # robot carried along with it, comes within engage_distance of its inflated circle
+    # r_o (1 + eps) within 'lookahead' seconds (within the NMPC's horizon T_H: its plan sees
+    # the rest at once; engaging a whole T_H ahead made it leave the reference where the DFL
+    # still tracks it, free-space RMS +20-30 %); then the NMPC runs.
+    # Back to the DFL once the gap is above release_distance and the NMPC has run min_dwell
+    # seconds; the DFL then first tracks a path from the robot back to its reference,
+    # rejoin_time long [s, m, m, s, s].
+    hybrid.lookahead: 2.0
+    hybrid.engage_distance: 0.2
+    hybrid.release_distance: 0.4
+    hybrid.min_dwell: 2.0
+    hybrid.rejoin_time: 2.0
+    # Bumpless transfer: from a switch until the new controller's command is reached, v
+    # changes by at most limits.a_max and w by at most this per second (the P3-AT's
+    # RotAccel, 100 deg/s^2) [rad/s^2].
+    hybrid.w_accel_max: 1.745
+
 /**/p3at_recorder:
   ros__parameters:
     # Topics to record (relative names resolve in the recorder's namespace); empty: every

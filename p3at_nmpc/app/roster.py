@@ -40,6 +40,12 @@ class Entry:
     sections: tuple[str, ...]  # its configuration classes, 'module:Class'; the last is its own
     key: str = ''  # its name on the command line (--estimator ekf), estimators and controllers
     core: str = ''  # the estimator or controller class, 'module:Class'
+    own: int = 1  # how many of the last sections configure the core (the hybrid: 3)
+
+    @property
+    def own_sections(self) -> tuple[str, ...]:
+        """Return the sections that configure the core object, its own last."""
+        return self.sections[len(self.sections) - self.own:]
 
     @property
     def module(self) -> str:
@@ -63,6 +69,11 @@ ROSTER = (
     Entry('dfl_node', 'dfl_controller', 'controller',
           (SHARED, 'p3at_nmpc.loop.control_loop:ControlLoopConfig', PERCEPTION,
            'p3at_nmpc.control.dfl:DflConfig'), 'dfl', 'p3at_nmpc.control.dfl:DflController'),
+    Entry('hybrid_node', 'hybrid_controller', 'controller',
+          (SHARED, 'p3at_nmpc.loop.control_loop:ControlLoopConfig', PERCEPTION,
+           'p3at_nmpc.control.nmpc:NmpcConfig', 'p3at_nmpc.control.dfl:DflConfig',
+           'p3at_nmpc.control.hybrid:HybridConfig'), 'hybrid',
+          'p3at_nmpc.control.hybrid:HybridController', own=3),
     Entry('recorder_node', 'p3at_recorder', 'recorder',
           (SHARED, 'p3at_nmpc.bag.recording:RecorderConfig')),
 )
@@ -132,10 +143,13 @@ def build(role: str, key: str, shared: Any, values: Mapping[str, Any] | None = N
     Build the estimator or controller ``key`` from ROS-named parameter ``values``.
 
     Exactly what its node builds from the same parameters: ``p3at sim`` and ``p3at compare``
-    run the objects the nodes run.
+    run the objects the nodes run.  A controller is built by
+    ``from_shared(own config, shared, *the other sections that configure it)``.
     """
     from ..config import from_values  # the package's own code: not at setup.py time
     e = chosen(role, key)
-    config = from_values(load(e.sections[-1]), values or {})
+    configs = [from_values(load(p), values or {}) for p in e.own_sections]
     cls = load(e.core)
-    return cls(shared, config) if role == 'estimator' else cls.from_shared(config, shared)
+    if role == 'estimator':
+        return cls(shared, configs[-1])
+    return cls.from_shared(configs[-1], shared, *configs[:-1])

@@ -85,14 +85,18 @@ class ControllerNode(ConfiguredNode):
 
         ``kwargs`` go to :class:`rclpy.node.Node` (``parameter_overrides``, in tests).
         """
+        own = {f'controller.{i}': (roster.load(p), '')
+               for i, p in enumerate(entry.own_sections[:-1])}
+        own['controller'] = (roster.load(entry.own_sections[-1]), '')
         super().__init__(entry.node, {'shared': (SharedConfig, ''),
                                       'loop': (ControlLoopConfig, ''),
-                                      'perception': (PerceptionConfig, ''),
-                                      'controller': (roster.load(entry.sections[-1]), '')},
+                                      'perception': (PerceptionConfig, ''), **own},
                          **kwargs)
         shared = self.config('shared')
         try:
-            controller = roster.load(entry.core).from_shared(self.config('controller'), shared)
+            controller = roster.load(entry.core).from_shared(
+                self.config('controller'), shared, *(self.config(k) for k in own
+                                                     if k != 'controller'))
         except ValueError as err:
             raise ConfigError(str(err)) from None
         loop = self.config('loop')
@@ -212,7 +216,7 @@ class ControllerNode(ConfiguredNode):
     def check_config(self, key: str, config: Any) -> str | None:
         """Refuse more obstacles than the controller can take."""
         if key == 'shared':
-            limit = getattr(self.controller.config, 'max_obstacles', None)
+            limit = getattr(self.controller, 'max_obstacles', None)
             count = len(config.obstacles_x)
             if limit is not None and count > limit:
                 return (f'{count} obstacles exceed max_obstacles = {limit} (fixed at start; '
