@@ -1,5 +1,6 @@
 """
-The paper's four cases (EKF-DFL, MHE-DFL, MHE-NMPC, EKF-NMPC) over seeds: ``p3at compare``.
+The paper's four cases (EKF-DFL, MHE-DFL, MHE-NMPC, EKF-NMPC) and the hybrid it proposes
+(EKF-HYBRID, MHE-HYBRID: DFL in free space, NMPC near obstacles) over seeds: ``p3at compare``.
 
 Every case runs the in-process system (:mod:`p3at_nmpc.app.system`: the nodes' very loops
 with the transport model between them) of a named :class:`~.scenarios.Scenario` for each
@@ -43,7 +44,7 @@ from ..config import ConfigError, from_values, param_specs, SharedConfig
 from ..loop.simulation import Simulation
 from ..report.figures import comparison_figure, write_json, write_report
 
-__all__ = ['Case', 'PAPER_CASES', 'Scenario', 'SCENARIOS', 'node_values', 'system_builder',
+__all__ = ['Case', 'PAPER_CASES', 'HYBRID_CASES', 'CASES', 'Scenario', 'SCENARIOS', 'node_values', 'system_builder',
            'Comparison',
            'run_comparison', 'write_comparison', 'Progress', 'add_arguments', 'run']
 
@@ -62,6 +63,10 @@ class Case:
 #: The paper's four cases, in its order (section IV.B).
 PAPER_CASES = (Case('EKF-DFL', 'ekf', 'dfl'), Case('MHE-DFL', 'mhe', 'dfl'),
                Case('MHE-NMPC', 'mhe', 'nmpc'), Case('EKF-NMPC', 'ekf', 'nmpc'))
+#: The hybrid of the paper's conclusion (:mod:`p3at_nmpc.control.hybrid`) with each estimator.
+HYBRID_CASES = (Case('EKF-HYBRID', 'ekf', 'hybrid'), Case('MHE-HYBRID', 'mhe', 'hybrid'))
+#: What ``p3at compare`` runs: the six.
+CASES = PAPER_CASES + HYBRID_CASES
 
 
 def node_values(scenario: Scenario, paths: Sequence[str | os.PathLike[str]],
@@ -189,7 +194,7 @@ class Comparison:
 
 
 def checked(scenario: str | Scenario, paths: Sequence[str | os.PathLike[str]],
-            cases: Sequence[Case] = PAPER_CASES) -> Scenario:
+            cases: Sequence[Case] = CASES) -> Scenario:
     """
     Return the scenario, once every case's parameters are valid (ConfigError: one line).
 
@@ -207,7 +212,7 @@ def checked(scenario: str | Scenario, paths: Sequence[str | os.PathLike[str]],
 
 
 def run_comparison(scenario: str | Scenario = 'paper', seeds: int = 20, *,
-                   cases: Sequence[Case] = PAPER_CASES, builder: Builder = system_builder,
+                   cases: Sequence[Case] = CASES, builder: Builder = system_builder,
                    paths: Sequence[str | os.PathLike[str]] | None = None,
                    duration: float | None = None, first_seed: int = 1, workers: int = 2,
                    transient: float = 10.0,
@@ -289,7 +294,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the four cases, print the table and write the figures and files into ``--out``."""
+    """Run the six cases, print the table and write the figures and files into ``--out``."""
     paths = [args.params] if args.params else [default_params_file()]
     try:
         checked(args.scenario, paths)

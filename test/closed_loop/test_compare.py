@@ -12,7 +12,7 @@ import json
 import math
 
 import numpy as np
-from p3at_nmpc.evaluation.compare import PAPER_CASES, run_comparison, write_comparison
+from p3at_nmpc.evaluation.compare import CASES, run_comparison, write_comparison
 from p3at_nmpc.evaluation.metrics import ALL_COLUMNS
 from p3at_nmpc.report.figures import FIGURES
 import pytest
@@ -43,9 +43,9 @@ def test_table_has_one_row_per_case(parallel):
     table = comparison.markdown().splitlines()
     assert table[0].startswith('### paper: ') and '2 seeds' in table[0]
     assert table[2].startswith('| case | tracking RMS [m] |')
-    assert [row.split(' | ')[0] for row in table[4:]] == [f'| {c.label}' for c in PAPER_CASES]
+    assert [row.split(' | ')[0] for row in table[4:]] == [f'| {c.label}' for c in CASES]
     assert progress.startswith('\rcompare paper [') and progress.endswith('\n')
-    assert '8/8 runs' in progress.splitlines()[-1]
+    assert '12/12 runs' in progress.splitlines()[-1]
 
 
 def test_seeds_are_paired_across_cases(parallel):
@@ -61,7 +61,7 @@ def test_seeds_are_paired_across_cases(parallel):
 
 def test_parallel_equals_serial_and_json_has_intervals(parallel, tmp_path):
     comparison, _ = parallel
-    cases = PAPER_CASES[:2]
+    cases = CASES[:2]
     serial = run_comparison('paper', 2, cases=cases, builder=standin_builder,
                             duration=DURATION, workers=1, progress=None)
     for case in cases:

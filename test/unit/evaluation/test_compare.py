@@ -15,8 +15,8 @@ from p3at_nmpc.app import roster
 from p3at_nmpc.app.params import default_params_file
 from p3at_nmpc.config import ConfigError, from_values, SharedConfig
 from p3at_nmpc.evaluation import compare
-from p3at_nmpc.evaluation.compare import (Case, Comparison, node_values, PAPER_CASES, Progress,
-                                          run_comparison, Scenario, SCENARIOS)
+from p3at_nmpc.evaluation.compare import (Case, CASES, Comparison, node_values, PAPER_CASES,
+                                          Progress, run_comparison, Scenario, SCENARIOS)
 from p3at_nmpc.evaluation.metrics import ALL_COLUMNS, Metrics, World
 import pytest
 from support.standins import failing_builder, standin_builder
@@ -54,9 +54,11 @@ def test_bad_scenarios_and_builders_fail_loudly():
     assert any('seed 1' in note for note in err.value.__notes__)
 
 
-def test_the_cases_are_the_paper_s_four_by_their_roster_keys():
+def test_the_cases_are_the_paper_s_four_and_the_hybrid_by_their_roster_keys():
     assert [c.label for c in PAPER_CASES] == ['EKF-DFL', 'MHE-DFL', 'MHE-NMPC', 'EKF-NMPC']
-    for case in PAPER_CASES:
+    assert [c.label for c in CASES] == [c.label for c in PAPER_CASES] + ['EKF-HYBRID',
+                                                                          'MHE-HYBRID']
+    for case in CASES:
         assert case.label == f'{case.estimator.upper()}-{case.controller.upper()}'
         roster.chosen('estimator', case.estimator)
         roster.chosen('controller', case.controller)
