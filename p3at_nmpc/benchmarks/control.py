@@ -14,7 +14,9 @@ convergence at every step by ipopt (tuned: the previous multipliers and a small 
 barrier parameter, the ratio's reference; and with its default options) and by fatrop
 (:mod:`p3at_nmpc.control.converged`), and
 do-mpc 5 (its default collocation and ipopt; a benchmark-only extra, measured only when
-``do_mpc`` imports).  A step is the whole ``compute()`` call, Python included, timed with
+``do_mpc`` imports), and the hybrid of :mod:`p3at_nmpc.control.hybrid` (DFL in free space,
+this NMPC -- the RTI compiled, four slots -- near the obstacle: its mean is what the switch
+saves).  A step is the whole ``compute()`` call, Python included, timed with
 ``time.perf_counter``; one untimed call warms each setup up and the garbage collector is
 paused during the timed loop.  Figures per setup: ``mean_ms, p50_ms, p99_ms, max_ms``,
 ``speedup_vs_ipopt`` (ipopt's mean over this mean), ``rms_m`` (tracking RMS for t >= 10 s)
@@ -28,6 +30,8 @@ import gc
 import numpy as np
 
 from ..config import SharedConfig
+from ..control.dfl import DflConfig
+from ..control.hybrid import HybridConfig, HybridController
 from ..control.nmpc import NmpcConfig, NmpcController
 from ..evaluation.timing import timing_stats
 from ..interfaces import ControlInfo
@@ -49,6 +53,9 @@ SETUPS = {
                                          IPOPT_DEFAULTS),
     'fatrop converged': ({'max_obstacles': 1, 'solver': 'fatrop'}, None),
 }
+
+#: The hybrid's row: its NMPC is the RTI of this setup.
+HYBRID = 'hybrid (rti codegen, 4 slots)'
 
 #: Samples before this time [s] are the transient from the initial offset.
 TRANSIENT = 10.0
@@ -93,6 +100,9 @@ def run(quick: bool = False) -> dict[str, dict[str, float]]:
                 controller.backend != 'codegen':
             name = name.replace('codegen', 'vm (no compiler)')
         results[name] = _measure(shared, controller, steps)
+    hybrid = HybridController.from_shared(HybridConfig(), shared, base, DflConfig())
+    results[HYBRID if hybrid.nmpc.backend == 'codegen' else
+            HYBRID.replace('codegen', 'vm (no compiler)')] = _measure(shared, hybrid, steps)
     dompc = _dompc_controller(shared, base)
     if dompc is not None:
         results['do-mpc default (collocation, ipopt)'] = _measure(shared, dompc, steps)

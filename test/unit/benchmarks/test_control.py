@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 from p3at_nmpc.benchmarks import control
-from p3at_nmpc.benchmarks.control import paper_problem, run, SETUPS, TRANSIENT
+from p3at_nmpc.benchmarks.control import HYBRID, paper_problem, run, SETUPS, TRANSIENT
 from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.control.dfl import DflConfig, DflController
 from p3at_nmpc.control.nmpc import NmpcConfig
@@ -69,6 +69,10 @@ def test_the_quick_run_measures_every_setup_and_they_track_alike():
         assert figures['collisions'] == 0 and figures['failed_steps'] == 0, name
         assert figures['speedup_vs_ipopt'] == pytest.approx(ipopt['mean_ms'] /
                                                             figures['mean_ms'])
-        assert abs(figures['rms_vs_ipopt'] - 1.0) < 0.05, name  # one problem, one answer
+        if name != HYBRID:  # the hybrid tracks by the DFL in free space
+            assert abs(figures['rms_vs_ipopt'] - 1.0) < 0.05, name  # one problem, one answer
     rti = [f for name, f in results.items() if name.startswith('rti')]
     assert all(f['speedup_vs_ipopt'] > 3.0 for f in rti)  # the point of the RTI
+    if HYBRID in results:  # the point of the hybrid: the same run, a coarse ratio
+        assert results[HYBRID]['mean_ms'] < results['rti codegen (4 slots)']['mean_ms']
+
