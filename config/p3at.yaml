@@ -68,8 +68,8 @@
     limits.v_min: 0.0
     limits.v_max: 2.0
     limits.w_max: 2.0
-    # Paths only: the timed route accelerates and brakes within this [m/s^2] (the P3-AT's
-    # TransAccel of 300 mm/s^2).
+    # The timed route of a path accelerates and brakes within this, and the hybrid's v changes
+    # by at most this after a switch [m/s^2] (the P3-AT's TransAccel of 300 mm/s^2).
     limits.a_max: 0.3
     # cmd_vel type: false = geometry_msgs/Twist, true = TwistStamped (frame base_link).
     cmd_vel_stamped: false

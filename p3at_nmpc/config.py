@@ -351,7 +351,8 @@ class SharedConfig:
     w_max: float = param(2.0, 'bound on |angular velocity| [rad/s] (15)', name='limits.w_max',
                          lo=0.0, lo_open=True, hi=10.0, runtime=False)
     a_max: float = param(0.3, "bound on the reference's acceleration and braking when timing "
-                         "a path [m/s^2] (the P3-AT's TransAccel, 300 mm/s^2)",
+                         "a path, and on the hybrid's change of v after a switch [m/s^2] (the "
+                         "P3-AT's TransAccel, 300 mm/s^2)",
                          name='limits.a_max',
                          lo=0.0, lo_open=True, hi=10.0, runtime=False)
 

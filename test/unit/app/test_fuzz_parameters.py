@@ -40,6 +40,7 @@ from p3at_nmpc.config import (ConfigError, from_values, param_specs, ParamSpec, 
 from p3at_nmpc.ros.conversions import odometry_msg
 from p3at_nmpc.ros.dfl_node import DflNode
 from p3at_nmpc.ros.ekf_node import EkfNode
+from p3at_nmpc.ros.hybrid_node import HybridNode
 from p3at_nmpc.ros.mhe_node import MheNode
 from p3at_nmpc.ros.nmpc_node import NmpcNode
 from p3at_nmpc.ros.plant_node import PlantNode
@@ -268,7 +269,7 @@ def _factories(tmp_path_factory) -> dict[str, Any]:
 
     return {'p3at_plant': PlantNode, 'ekf_estimator': EkfNode, 'mhe_estimator': MheNode,
             'nmpc_controller': controller(NmpcNode), 'dfl_controller': controller(DflNode),
-            'p3at_recorder': recorder}
+            'hybrid_controller': controller(HybridNode), 'p3at_recorder': recorder}
 
 
 @dataclass
@@ -377,7 +378,7 @@ def still_works(h: Harness, node_name: str, outputs: Outputs, strict: bool = Fal
         h.advance(0.06)
         h.call('_fuse_waiting', node._fuse_waiting)
         check_estimate(h, strict)
-    elif node_name in ('nmpc_controller', 'dfl_controller'):
+    elif node_name in ('nmpc_controller', 'dfl_controller', 'hybrid_controller'):
         before = len(outputs.messages['cmd_vel'])
         odom = odometry_msg(node.get_clock().now().to_msg(), np.array([2.2, 0.1, 1.6]),
                             np.eye(3) * 0.01)
