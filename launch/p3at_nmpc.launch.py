@@ -4,9 +4,9 @@ The whole p3at_nmpc system for a full ROS 2 Jazzy install (ros2 launch).
     ros2 launch p3at_nmpc p3at_nmpc.launch.py estimator:=mhe controller:=nmpc \
         params_file:=/path/to/p3at.yaml namespace:=robot1 record:=true
 
-Starts plant_node, the chosen estimator (ekf | mhe), the chosen controller (nmpc | dfl | hybrid) and,
-with record:=true, recorder_node, all with one parameter file.  ``p3at launch`` is the same
-system for installs without ros2 launch (PyPI wheels).
+Starts plant_node, the chosen estimator (ekf | mhe), the chosen controller (nmpc | dfl |
+hybrid) and, with record:=true, recorder_node, all with one parameter file.  ``p3at launch``
+is the same system for installs without ros2 launch (PyPI wheels).
 """
 
 import os

@@ -20,7 +20,8 @@ SUBCOMMANDS = {
     'sim': ('p3at_nmpc.app.sim_command', 'run one closed loop in-process (no ROS), seeded'),
     'path': ('p3at_nmpc.ros.path_command', 'send a running controller a route (nav_msgs/Path '
                                            'on its plan topic)'),
-    'compare': ('p3at_nmpc.evaluation.compare', "the paper's four cases and the hybrid over N seeds, in-process"),
+    'compare': ('p3at_nmpc.evaluation.compare',
+                "the paper's four cases and the hybrid over N seeds, in-process"),
     'report': ('p3at_nmpc.app.report_command', 'figures and metrics of a recorded bag'),
     'bench': ('p3at_nmpc.app.bench_command', 'per-step solve times beside their baselines'),
     'bag-repair': ('p3at_nmpc.bag.repair', 'recover a bag whose recorder was killed'),

@@ -1,6 +1,8 @@
 """
-The paper's four cases (EKF-DFL, MHE-DFL, MHE-NMPC, EKF-NMPC) and the hybrid it proposes
-(EKF-HYBRID, MHE-HYBRID: DFL in free space, NMPC near obstacles) over seeds: ``p3at compare``.
+The paper's four cases and the hybrid it proposes, with each estimator: ``p3at compare``.
+
+EKF-DFL, MHE-DFL, MHE-NMPC, EKF-NMPC, and EKF-HYBRID, MHE-HYBRID (DFL in free space, NMPC
+near obstacles) over seeds.
 
 Every case runs the in-process system (:mod:`p3at_nmpc.app.system`: the nodes' very loops
 with the transport model between them) of a named :class:`~.scenarios.Scenario` for each
@@ -44,7 +46,8 @@ from ..config import ConfigError, from_values, param_specs, SharedConfig
 from ..loop.simulation import Simulation
 from ..report.figures import comparison_figure, write_json, write_report
 
-__all__ = ['Case', 'PAPER_CASES', 'HYBRID_CASES', 'CASES', 'Scenario', 'SCENARIOS', 'node_values', 'system_builder',
+__all__ = ['Case', 'PAPER_CASES', 'HYBRID_CASES', 'CASES', 'Scenario', 'SCENARIOS',
+           'node_values', 'system_builder',
            'Comparison',
            'run_comparison', 'write_comparison', 'Progress', 'add_arguments', 'run']
 

@@ -75,4 +75,3 @@ def test_the_quick_run_measures_every_setup_and_they_track_alike():
     assert all(f['speedup_vs_ipopt'] > 3.0 for f in rti)  # the point of the RTI
     if HYBRID in results:  # the point of the hybrid: the same run, a coarse ratio
         assert results[HYBRID]['mean_ms'] < results['rti codegen (4 slots)']['mean_ms']
-

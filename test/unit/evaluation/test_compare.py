@@ -56,8 +56,8 @@ def test_bad_scenarios_and_builders_fail_loudly():
 
 def test_the_cases_are_the_paper_s_four_and_the_hybrid_by_their_roster_keys():
     assert [c.label for c in PAPER_CASES] == ['EKF-DFL', 'MHE-DFL', 'MHE-NMPC', 'EKF-NMPC']
-    assert [c.label for c in CASES] == [c.label for c in PAPER_CASES] + ['EKF-HYBRID',
-                                                                          'MHE-HYBRID']
+    hybrid = ['EKF-HYBRID', 'MHE-HYBRID']
+    assert [c.label for c in CASES] == [c.label for c in PAPER_CASES] + hybrid
     for case in CASES:
         assert case.label == f'{case.estimator.upper()}-{case.controller.upper()}'
         roster.chosen('estimator', case.estimator)
