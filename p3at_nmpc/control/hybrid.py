@@ -45,7 +45,7 @@ import numpy as np
 
 from .dfl import DflConfig, DflController
 from .nmpc import NmpcConfig, NmpcController
-from .switching import DFL, ModeSwitch, NMPC, obstacle_gap, Thresholds
+from .switching import DFL, ModeSwitch, NMPC, ObstacleGap, Thresholds
 from ..config import ConfigError, param, SharedConfig
 from ..interfaces import ControlInfo
 from ..obstacles import Obstacle
@@ -131,6 +131,8 @@ class HybridController:
         self.trajectory = nmpc.trajectory
         self.obstacles: tuple[Obstacle, ...] = nmpc.obstacles
         self.switch = ModeSwitch(self._thresholds(config))
+        self.gap = ObstacleGap(self.switch.thresholds.lookahead, self.switch.thresholds.step)
+        self.gap.set_obstacles(self.obstacles)
         self.limit = TransferLimit(self.a_max * self.dt, config.w_accel_max * self.dt)
         self.config = config
         start = self.trajectory(0.0)
@@ -180,6 +182,7 @@ class HybridController:
         self.nmpc.set_obstacles(obstacles)
         self.dfl.set_obstacles(obstacles)
         self.obstacles = self.nmpc.obstacles
+        self.gap.set_obstacles(self.obstacles)
 
     def set_trajectory(self, trajectory: Trajectory) -> None:
         """Give both controllers a new reference from the next sample on."""
@@ -194,7 +197,8 @@ class HybridController:
         elif isinstance(config, DflConfig):
             self.dfl.update_config(config)
         else:
-            self.switch.thresholds = self._thresholds(config)
+            self.switch.thresholds = th = self._thresholds(config)
+            self.gap.set_grid(th.lookahead, th.step)
             self.limit.step[1] = config.w_accel_max * self.dt
             self.config = config
 
@@ -242,8 +246,7 @@ class HybridController:
 
     def _choose(self, pose: np.ndarray, t: float) -> None:
         """Move the mode by the rule; hand over on a switch (module text, step 2)."""
-        th = self.switch.thresholds
-        gap = obstacle_gap(self.trajectory, self.obstacles, pose, t, th.lookahead, th.step)
+        gap = self.gap(self.trajectory, pose, t)
         elapsed = t - self._t if self._t is not None else 0.0
         self._t = t
         if not self.switch.update(gap, elapsed):
@@ -251,7 +254,7 @@ class HybridController:
         self.limit.active = self._last is not None
         if self.mode == NMPC:
             spec = self.nmpc.ocp.spec
-            substeps = max(1, math.ceil(spec.horizon_dt / self.dt - 1e-9))
+            substeps = max(1, math.ceil(spec.horizon_dt / self.dt - 1e-9))  # the law's rate
             X, U = self.dfl.predict(pose, t, spec.horizon_dt, spec.horizon_steps, substeps)
             self.nmpc.warm_start(X, U, t)
         else:

@@ -41,7 +41,7 @@ import numpy as np
 from ..obstacles import Obstacle
 from ..trajectory import Trajectory
 
-__all__ = ['DFL', 'NMPC', 'MODES', 'Thresholds', 'obstacle_gap', 'ModeSwitch']
+__all__ = ['DFL', 'NMPC', 'MODES', 'Thresholds', 'ObstacleGap', 'ModeSwitch']
 
 DFL, NMPC = 'dfl', 'nmpc'
 #: The modes, as the diagnostics name them.
@@ -59,28 +59,49 @@ class Thresholds:
     min_dwell: float
 
 
-def obstacle_gap(trajectory: Trajectory, obstacles: Sequence[Obstacle], pose: np.ndarray,
-                 t: float, lookahead: float, step: float) -> float:
+class ObstacleGap:
     """
-    Return the gap of the module text at ``t`` for the robot at ``pose``.
+    The gap of the module text, on a grid of ``step`` seconds over ``lookahead``.
 
-    ``inf`` without obstacles; NaN for a reference that is not finite.
+    The obstacles' centres, velocities and inflated radii are kept as arrays between samples
+    (:meth:`set_obstacles`), so that a sample costs one evaluation of the reference and a
+    few array operations.
     """
-    taus = np.arange(0.0, lookahead + 0.5 * step, step) if lookahead > 0.0 else np.zeros(1)
-    ref = trajectory(t + taus)
-    points = np.column_stack([ref.x, ref.y])
-    if not obstacles:
-        return math.inf
-    offset = np.asarray(pose[:2], dtype=float) - points[0]
-    points = np.concatenate([points, points + offset])  # (2 K, 2): reference, robot
-    taus = np.concatenate([taus, taus])[:, None]
-    centres = np.array([[o.x, o.y] for o in obstacles])
-    velocities = np.array([[o.vx, o.vy] for o in obstacles])
-    radii = np.array([o.inflated_radius for o in obstacles])
-    cx = centres[:, 0] + taus * velocities[:, 0]  # (2 K, obstacles)
-    cy = centres[:, 1] + taus * velocities[:, 1]
-    gaps = np.hypot(points[:, 0:1] - cx, points[:, 1:2] - cy) - radii
-    return float(gaps.min())
+
+    def __init__(self, lookahead: float, step: float) -> None:
+        """Look ``lookahead`` seconds ahead every ``step`` seconds (0: at the sample only)."""
+        self.set_grid(lookahead, step)
+        self.set_obstacles(())
+
+    def set_grid(self, lookahead: float, step: float) -> None:
+        """Take a new lookahead and step [s]."""
+        self.taus = (np.arange(0.0, lookahead + 0.5 * step, step) if lookahead > 0.0
+                     else np.zeros(1))
+        self._taus = np.concatenate([self.taus, self.taus])[:, None]  # reference, robot
+
+    def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
+        """Take the obstacles (each where it is now, with its velocity)."""
+        self._centres = np.array([[o.x, o.y] for o in obstacles]).reshape(-1, 2)
+        self._velocities = np.array([[o.vx, o.vy] for o in obstacles]).reshape(-1, 2)
+        self._radii = np.array([o.inflated_radius for o in obstacles])
+        self._moving = bool(np.any(self._velocities != 0.0))
+
+    def __call__(self, trajectory: Trajectory, pose: np.ndarray, t: float) -> float:
+        """
+        Return the gap at ``t`` for the robot at ``pose`` on ``trajectory`` [m].
+
+        ``inf`` without obstacles; NaN for a reference that is not finite.
+        """
+        if not len(self._radii):
+            return math.inf
+        ref = trajectory(t + self.taus)
+        x = np.concatenate([ref.x, ref.x + (float(pose[0]) - float(ref.x[0]))])[:, None]
+        y = np.concatenate([ref.y, ref.y + (float(pose[1]) - float(ref.y[0]))])[:, None]
+        cx, cy = self._centres[:, 0], self._centres[:, 1]
+        if self._moving:  # (2 K, obstacles): each where it will be
+            cx = cx + self._taus * self._velocities[:, 0]
+            cy = cy + self._taus * self._velocities[:, 1]
+        return float((np.hypot(x - cx, y - cy) - self._radii).min())
 
 
 class ModeSwitch:

@@ -3,7 +3,7 @@
 import math
 
 import numpy as np
-from p3at_nmpc.control.switching import DFL, ModeSwitch, NMPC, obstacle_gap, Thresholds
+from p3at_nmpc.control.switching import DFL, ModeSwitch, NMPC, ObstacleGap, Thresholds
 from p3at_nmpc.obstacles import Obstacle
 from p3at_nmpc.trajectory import Circle
 
@@ -16,11 +16,17 @@ RULE = Thresholds(lookahead=2.0, step=0.1, engage_distance=0.2, release_distance
 
 
 def _gap(obstacles, pose=START, t=0.0, lookahead=2.0):
-    return obstacle_gap(CIRCLE, obstacles, pose, t, lookahead, 0.1)
+    gap = ObstacleGap(lookahead, 0.1)
+    gap.set_obstacles(obstacles)
+    return gap(CIRCLE, pose, t)
 
 
 def test_no_obstacle_leaves_an_infinite_gap():
     assert _gap(()) == math.inf
+    gap = ObstacleGap(2.0, 0.1)
+    gap.set_obstacles((AHEAD,))
+    gap.set_obstacles(())
+    assert gap(CIRCLE, START, 0.0) == math.inf
 
 
 def test_an_obstacle_matters_once_the_reference_reaches_it_within_the_lookahead():
