@@ -147,8 +147,11 @@ def write_bag(path, run: SimResult, world: World = WORLD, namespace: str = '',
     records.append((T0, f'{prefix}/world/markers',
                     T['visualization_msgs/msg/MarkerArray'](markers=markers)))
     lowest = math.inf
+    since = 0
     for k, t in enumerate(run.t):
         ns = T0 + int(round(t * 1e9))
+        if run.mode and (k == 0 or run.mode[k] != run.mode[k - 1]):
+            since = ns + 3 * MS  # the controller's tick of the sample
         records.append((ns + 1 * MS, f'{prefix}/ground_truth/odom', odometry(ns, run.x_true[k])))
         records.append((ns + 2 * MS, f'{prefix}/odometry/filtered',
                         odometry(ns, run.x_hat[k], run.P[k])))
@@ -168,11 +171,12 @@ def write_bag(path, run: SimResult, world: World = WORLD, namespace: str = '',
         if k % every:
             continue
         fqn = f'{prefix}/' if namespace else '/'
+        modes = {'mode': run.mode[k], 'mode_since_s': since * 1e-9} if run.mode else {}
         statuses = [
             status('nmpc_controller', fqn + 'nmpc_controller', {
                 'solve_time_ms': 1e3 * run.solve_time[k], 'max_slack': run.max_slack[k],
                 'fallback_steps': str(run.fallback_steps[k]), 'status': run.status[k],
-                'deadline_misses': '0'}),
+                'deadline_misses': '0', **modes}),
             status('ekf_estimator', fqn + 'ekf_estimator',
                    {'update_time_ms': 1e3 * run.update_time[k]}),
             status('p3at_plant', fqn + 'p3at_plant', {
@@ -202,4 +206,5 @@ def assert_same_run(rebuilt: SimResult, run: SimResult) -> None:
                                    atol=1e-12, err_msg=name)
     np.testing.assert_array_equal(rebuilt.fallback_steps, run.fallback_steps)
     assert rebuilt.status == run.status
+    assert rebuilt.mode == (run.mode or [''] * len(run.t))
     assert rebuilt.collisions == run.collisions

@@ -44,6 +44,14 @@ def test_namespaced_stamped_bag_with_sparse_diagnostics(tmp_path):
         read_run(tmp_path / 'bag', namespace='robot3')
 
 
+def test_a_switching_controller_s_modes_are_placed_where_they_switched(tmp_path):
+    run = synthetic_run()
+    run.mode = ['dfl'] * 37 + ['nmpc'] * 51 + ['dfl'] * (len(run.t) - 88)
+    write_bag(tmp_path / 'bag', run, every=10)  # its status once a second
+    rebuilt = read_run(tmp_path / 'bag').run
+    assert rebuilt.mode == run.mode  # mode_since_s places each switch, not the next status
+
+
 def test_run_starts_with_the_reference_and_takes_the_plant_clearance(tmp_path):
     run = synthetic_run()
     write_bag(tmp_path / 'bag', run, reference_from=7, dip=(100, -0.01))

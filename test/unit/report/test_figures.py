@@ -13,8 +13,8 @@ import numpy as np
 from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.evaluation.metrics import ALL_COLUMNS, compute_metrics, World
 from p3at_nmpc.report.figures import (comparison_figure, compute_time_figure, controls_figure,
-                                      FIGURES, localisation_figure, trajectory_figure,
-                                      write_json, write_report)
+                                      FIGURES, localisation_figure, mode_spans,
+                                      trajectory_figure, write_json, write_report)
 import pytest
 from support.run_bags import PNG, synthetic_run, WORLD
 
@@ -80,6 +80,23 @@ def test_the_controls_are_the_commands_held_beside_the_reference():
         np.testing.assert_array_equal(command.get_ydata(), run.u[:, column])
         (reference,) = [line for line in ax.get_lines() if 'reference' in line.get_label()]
         np.testing.assert_array_equal(reference.get_ydata(), run.reference[:, 3 + column])
+
+
+def test_a_switching_controller_s_modes_are_shaded_on_the_path_and_the_controls():
+    run = synthetic_run(n=30)
+    run.mode = ['dfl'] * 10 + ['nmpc'] * 12 + ['dfl'] * 8
+    assert mode_spans(run) == [(0, 10, 'dfl'), (10, 22, 'nmpc'), (22, 30, 'dfl')]
+    ax = trajectory_figure(run, World(), '').axes[0]
+    bands = [line for line in ax.get_lines() if line.get_linewidth() == 7.0]
+    assert [len(b.get_xdata()) for b in bands] == [11, 13, 8]  # each joined to the next
+    np.testing.assert_array_equal(bands[1].get_xdata(), run.x_true[10:23, 0])
+    labels = {line.get_label() for line in ax.get_lines()}
+    assert {'DFL mode', 'NMPC mode'} <= labels
+    v_ax, w_ax = controls_figure(run).axes
+    assert len(v_ax.patches) == len(w_ax.patches) == 3
+    assert {'DFL mode', 'NMPC mode'} <= {p.get_label() for p in v_ax.patches}
+    run.mode = []
+    assert mode_spans(run) == [] and not controls_figure(run).axes[0].patches
 
 
 def test_the_localisation_axes_show_the_errors_not_the_prior_s_wide_band():
