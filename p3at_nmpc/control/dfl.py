@@ -209,9 +209,10 @@ class DflController:
         """
         Simulate the DFL-controlled robot (1) from ``pose`` at ``t``, ``steps`` intervals of ``h``.
 
-        Returns the poses at the interval ends (``steps + 1``, 3), heading unwrapped, and the
-        controls (``steps``, 2), each the mean of the commands of its ``substeps`` samples
-        (RK4 over each).  The controller's state is the same afterwards as before.
+        The law (its detour included) is sampled ``substeps`` times an interval, each command
+        held over its part (RK4).  Returns the poses at the interval ends (``steps + 1``, 3),
+        heading unwrapped, and the controls (``steps``, 2), each the mean of its interval's
+        commands.  The controller's state is the same afterwards as before.
         """
         saved = (self._xi, self._xi_dot, self._t, self.detour, self._detoured, self.rejoin)
         poses = np.empty((steps + 1, 3))
