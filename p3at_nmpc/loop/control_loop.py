@@ -33,15 +33,16 @@ At a tick:
 5. The command is recorded for step 2 and for the figures.
 
 Diagnostics (docs/design.md, section 4 keys first): ``solve_time_ms`` (last step),
-``solve_time_ms_max`` (since start), ``status`` (last step's status word), ``iterations``,
-``max_slack`` (the worst obstacle slack since the last publication, so that no step's slack
-goes unseen between two), ``deadline_misses`` (steps whose compute took longer than
-``dt``), ``fallback_steps``; then ``odometry_rejected``, ``active_detour``,
-``infeasible_steps``, ``safety_interventions`` and ``tracking_stops`` (since start),
-``tracking_error_m`` (last step: estimate against the nominal reference) and, with
-obstacles, ``estimate_clearance_m`` (the least clearance of the estimate since the last
+``solve_time_ms_max`` (since start), ``solve_time_ms_mean`` (since start: what a step costs,
+which the once-a-second ``solve_time_ms`` samples too sparsely to tell), ``status`` (last
+step's status word), ``iterations``, ``max_slack`` (the worst obstacle slack since the last
+publication, so that no step's slack goes unseen between two), ``deadline_misses`` (steps
+whose compute took longer than ``dt``), ``fallback_steps``; then ``odometry_rejected``,
+``active_detour``, ``infeasible_steps``, ``safety_interventions`` and ``tracking_stops``
+(since start), ``tracking_error_m`` (last step: estimate against the nominal reference) and,
+with obstacles, ``estimate_clearance_m`` (the least clearance of the estimate since the last
 publication; negative: inside an obstacle); for a controller that switches laws (the
-hybrid), ``mode`` and its switch counts and times (:mod:`.modes`).  The level is the worst
+hybrid), ``mode`` and its switch counts and times (:mod:`.modes`). The level is the worst
 that applies:
 
 - ERROR: a hold that is an error (another publisher on ``cmd_vel``); since the last
@@ -223,6 +224,8 @@ class ControlLoop:
         self.info: ControlInfo | None = None
         self.estimates_rejected = 0
         self.solve_time_max = 0.0
+        self.solve_time_total = 0.0
+        self.steps = 0
         self.deadline_misses = 0
         self.infeasible_steps = 0
         self.safety_interventions = 0
@@ -475,6 +478,8 @@ class ControlLoop:
     def _note(self, info: ControlInfo) -> None:
         """Keep the worst figures of the steps since the last publication."""
         self.solve_time_max = max(self.solve_time_max, info.solve_time)
+        self.solve_time_total += info.solve_time
+        self.steps += 1
         if info.solve_time > self.dt:
             self.deadline_misses += 1
         self._worst_slack = max(self._worst_slack, float(info.max_slack))
@@ -579,6 +584,7 @@ class ControlLoop:
         values: dict[str, Any] = {
             'solve_time_ms': round(info.solve_time * 1e3, 4) if info else 0.0,
             'solve_time_ms_max': round(self.solve_time_max * 1e3, 4),
+            'solve_time_ms_mean': round(self.solve_time_total / max(self.steps, 1) * 1e3, 4),
             'status': info.status if info else 'waiting',
             'iterations': info.iterations if info else 0,
             'max_slack': round(self._worst_slack, 6),

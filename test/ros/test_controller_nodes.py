@@ -115,6 +115,7 @@ def check_tracking(probe: Probe, executable: str, node_name: str, bound: float,
     assert set(KEYS) <= set(values) and values['status'] == 'ok'
     assert values['fallback_steps'] == '0'
     assert float(values['solve_time_ms_max']) >= float(values['solve_time_ms']) > 0.0
+    assert float(values['solve_time_ms_max']) >= float(values['solve_time_ms_mean']) > 0.0
     if executable == 'nmpc_node':
         assert values['iterations'] == '1'
 

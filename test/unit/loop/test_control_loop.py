@@ -5,6 +5,7 @@ import dataclasses
 import numpy as np
 from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.control.dfl import DflConfig, DflController
+from p3at_nmpc.control.hybrid import HybridConfig, HybridController
 from p3at_nmpc.control.nmpc import NmpcConfig, NmpcController
 from p3at_nmpc.loop.control_loop import ControlLoop, ControlLoopConfig, path_follower
 from p3at_nmpc.loop.simulation import Feedforward
@@ -310,3 +311,20 @@ def test_a_route_through_a_known_obstacle_is_driven_with_a_warning():
     driver.step()
     status = driver.loop.status()
     assert status.level == WARN and 'runs through obstacle(s) [0]' in status.message
+
+
+def test_the_mean_step_time_and_a_hybrid_s_modes_reach_the_status():
+    shared = SharedConfig(obstacles_x=(-2.0,), obstacles_y=(0.0,), obstacles_radius=(0.3,))
+    hybrid = Driver(HybridController.from_shared(HybridConfig(), shared,
+                                                 NmpcConfig(max_obstacles=1), DflConfig()),
+                    shared)
+    steps = [hybrid.step() for _ in range(5)]
+    values = hybrid.loop.status().values
+    mean = np.mean([tick.info.solve_time for tick in steps]) * 1e3
+    assert values['solve_time_ms_mean'] == pytest.approx(mean, abs=1e-4)
+    assert values['solve_time_ms_max'] >= values['solve_time_ms_mean'] > 0.0
+    assert values['mode'] == 'dfl' and values['mode_since_s'] == START
+    assert values['mode_switches'] == 0 and values['time_dfl_s'] == pytest.approx(5 * DT)
+    dfl = Driver(DflController.from_shared(DflConfig(), SHARED))
+    dfl.step()
+    assert 'mode' not in dfl.loop.status().values
