@@ -26,11 +26,11 @@ import numpy as np
 from p3at_nmpc.app.params import default_params_file
 from p3at_nmpc.app.system import node_values, simulation
 from p3at_nmpc.evaluation.metrics import compute_metrics, Metrics, World
-from p3at_nmpc.evaluation.run_log import SimResult
 from p3at_nmpc.evaluation.scenarios import flat, SCENARIOS
 from p3at_nmpc.report.bag_run import read_run
 import pytest
-from support.system import check_ran_and_stopped, Robot, System, warm_codegen_cache
+from support.system import (check_ran_and_stopped, Robot, System, truncated,
+                            warm_codegen_cache)
 import yaml
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -51,24 +51,12 @@ CLEARANCE_TOLERANCE = 0.02
 NOISE = 3.0
 
 
-def _truncated(run: SimResult, seconds: float) -> SimResult:
-    """Return the samples of ``run`` within ``seconds`` of its start."""
-    keep = run.t <= seconds + 1e-9
-    values = {}
-    for name, value in vars(run).items():
-        if isinstance(value, (np.ndarray, list)) and len(value) == len(run.t):
-            value = np.asarray(value)[keep] if isinstance(value, np.ndarray) else \
-                [v for v, k in zip(value, keep) if k]
-        values[name] = value
-    return SimResult(**values)
-
-
 def _in_process(scenario: str, controller: str, seed: int) -> Metrics:
     overrides = [f'{k}={yaml.safe_dump(v, default_flow_style=True).strip()}'
                  for k, v in flat(SCENARIOS[scenario]).items()] + [f'seed={seed}']
     values = node_values([default_params_file()], 'ekf', controller, overrides)
     sim = simulation('ekf', controller, values, WINDOW + 1.0)
-    return compute_metrics(_truncated(sim.run(), WINDOW), World.from_config(sim.shared))
+    return compute_metrics(truncated(sim.run(), WINDOW), World.from_config(sim.shared))
 
 
 def _robots(scenario: str) -> list[Robot]:
@@ -104,7 +92,7 @@ def test_in_process_and_dds_agree_and_nothing_collides(tmp_path, codegen, scenar
         recorded = read_run(system.bag_dir, robot.namespace)
         run = recorded.run
         assert run.t[-1] >= WINDOW, (robot.namespace, run.t[-1])
-        dds[robot.controller].append(compute_metrics(_truncated(run, WINDOW), recorded.world))
+        dds[robot.controller].append(compute_metrics(truncated(run, WINDOW), recorded.world))
     sim = {c: [_in_process(scenario, c, seed) for seed in SEEDS] for c in CONTROLLERS}
 
     print(f'\n== {scenario}: {len(robots)} robots up after {up:.0f} s, {WINDOW:g} s compared ==')

@@ -23,12 +23,14 @@ from typing import Any, Iterable, Mapping
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry, Path as PathMsg
+import numpy as np
 from p3at_nmpc.app import roster
 from p3at_nmpc.app.launcher import NodeGroup, NodeProcess, NodeSpec
 from p3at_nmpc.app.params import node_specs
 from p3at_nmpc.app.params_file import load_parameters
 from p3at_nmpc.config import from_values, SharedConfig
 from p3at_nmpc.control.nmpc import NmpcConfig, NmpcController
+from p3at_nmpc.evaluation.run_log import SimResult
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
@@ -360,3 +362,15 @@ def warm_codegen_cache(parameters: dict[str, Any]) -> None:
     values.update(parameters)
     NmpcController.from_shared(from_values(NmpcConfig, values),
                                from_values(SharedConfig, values))
+
+
+def truncated(run: SimResult, seconds: float) -> SimResult:
+    """Return the samples of ``run`` within ``seconds`` of its start."""
+    keep = run.t <= seconds + 1e-9
+    values = {}
+    for name, value in vars(run).items():
+        if isinstance(value, (np.ndarray, list)) and len(value) == len(run.t):
+            value = np.asarray(value)[keep] if isinstance(value, np.ndarray) else \
+                [v for v, k in zip(value, keep) if k]
+        values[name] = value
+    return SimResult(**values)

@@ -1,0 +1,85 @@
+"""
+hybrid_node over real DDS: beside dfl_node and nmpc_node on the same seed, nothing collides.
+
+Three robots (EKF, seed 1; the hybrid, the DFL and the NMPC) run at once, each in its own
+namespace with its own plant, every node a process, one recorder, on the paper's scenario and
+on the off-origin circle with two obstacles (faster, obstacles of 0.25 m and 0.5 m on it).
+From the bag (the independent reader), over the first ``WINDOW`` seconds of each robot's
+trajectory clock: the hybrid does not collide; it tracks in free space within ``FREE_SPACE``
+of the DFL, passes the obstacles within ``CLEARANCE`` of the NMPC's least clearance, and its
+mean compute time per step (``solve_time_ms_mean``, over every step) is below the NMPC's; its
+mode, switches and time in each mode are in the diagnostics and in the bag.  ``pytest -s``
+prints the figures.
+"""
+
+from __future__ import annotations
+
+from p3at_nmpc.evaluation.metrics import compute_metrics
+from p3at_nmpc.evaluation.scenarios import flat, SCENARIOS
+from p3at_nmpc.report.bag_run import read_run
+import pytest
+from support.system import (check_ran_and_stopped, Robot, System, truncated,
+                            warm_codegen_cache)
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+CONTROLLERS = ('hybrid', 'dfl', 'nmpc')
+WINDOW = 40.0  # [s] after the trajectory clock: the paper's obstacle passed twice
+RUN = 43.0  # [s] of the DDS system once every node reports
+#: As in-process (test/closed_loop/test_hybrid_loop.py, where the compute bound is argued):
+#: free-space RMS at most 10 % above the DFL's; the least clearance within 2 cm of the NMPC's
+#: [m]; the mean compute time per step at most this share of the NMPC's (the controllers'
+#: solve_time_ms_mean: the once-a-second solve_time_ms in the bag is too sparse for a mean,
+#: one sample of 22 ms among 43 doubled the hybrid's).
+FREE_SPACE = 1.10
+CLEARANCE = 0.02
+COMPUTE = 0.8
+
+
+@pytest.fixture(scope='module')
+def codegen():
+    warm_codegen_cache({})
+
+
+@pytest.mark.timeout(400)
+@pytest.mark.parametrize('scenario', ['paper', 'off_origin'])
+def test_the_hybrid_over_dds_tracks_like_the_dfl_and_passes_like_the_nmpc(tmp_path, codegen,
+                                                                          scenario):
+    parameters = flat(SCENARIOS[scenario])
+    pose = tuple(parameters.get('initial_pose', (2.3, 0.0, 1.7707963267948966)))
+    robots = [Robot(c, 'ekf', c, seed=1, initial_pose=pose, parameters=parameters)
+              for c in CONTROLLERS]
+    system = System(tmp_path, robots, 0.1)
+    try:
+        system.wait_until_up()
+        system.run(RUN)
+        codes = system.stop()
+    finally:
+        system.close()
+    check_ran_and_stopped(system, codes)
+    metrics, runs, reported = {}, {}, {}
+    for robot in robots:
+        recorded = read_run(system.bag_dir, robot.namespace)
+        assert recorded.run.t[-1] >= WINDOW, (robot.namespace, recorded.run.t[-1])
+        runs[robot.controller] = run = truncated(recorded.run, WINDOW)
+        metrics[robot.controller] = compute_metrics(run, recorded.world)
+        reported[robot.controller] = recorded.reported
+    hybrid, dfl, nmpc = (metrics[c] for c in CONTROLLERS)
+    status = reported['hybrid']['hybrid_controller']
+    mean = {c: float(reported[c][f'{c}_controller']['solve_time_ms_mean']) for c in CONTROLLERS}
+    print(f'\n{scenario} over DDS: | controller | path RMS | free-space RMS | min clearance | '
+          'compute mean ms (every step) | collisions |')
+    for c, m in metrics.items():
+        print(f'| {c} | {m.path_rms_m:.4f} | {m.free_space_rms_m:.4f} | '
+              f'{m.min_clearance_m:.3f} | {mean[c]:.3f} | {m.collisions} |')
+    print(f'hybrid: {status.get("mode_switches")} switches, {status.get("time_dfl_s")} s DFL, '
+          f'{status.get("time_nmpc_s")} s NMPC; modes in the bag: '
+          f'{sorted(set(runs["hybrid"].mode))}')
+    assert all(m.collisions == 0 and m.min_clearance_m > 0.0 for m in metrics.values())
+    assert hybrid.free_space_rms_m <= FREE_SPACE * dfl.free_space_rms_m
+    assert abs(hybrid.min_clearance_m - nmpc.min_clearance_m) <= CLEARANCE
+    assert mean['hybrid'] <= COMPUTE * mean['nmpc']
+    assert int(status['mode_switches']) >= 2 and status['mode'] in ('dfl', 'nmpc')
+    assert float(status['time_dfl_s']) > float(status['time_nmpc_s']) > 0.0
+    assert set(runs['hybrid'].mode) == {'dfl', 'nmpc'}  # the bag places the modes
+    assert set(runs['dfl'].mode) == {''}
