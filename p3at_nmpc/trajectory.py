@@ -66,6 +66,11 @@ class Trajectory:
         theta = self._heading(t, dx, dy, moving)
         return ReferencePoint(x, y, theta, v, w, dx, dy, ddx, ddy)
 
+    def positions(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return the reference positions ``xr, yr`` at time(s) ``t`` only (half the cost)."""
+        x, y, *_ = self._derivatives(np.asarray(t, dtype=float))
+        return x, y
+
     def _heading(self, t: np.ndarray, dx: np.ndarray, dy: np.ndarray,
                  moving: np.ndarray) -> np.ndarray:
         """Return the reference heading thr = atan2(yr', xr') (17)."""

@@ -94,9 +94,9 @@ class ObstacleGap:
         """
         if not len(self._radii):
             return math.inf
-        ref = trajectory(t + self.taus)
-        x = np.concatenate([ref.x, ref.x + (float(pose[0]) - float(ref.x[0]))])[:, None]
-        y = np.concatenate([ref.y, ref.y + (float(pose[1]) - float(ref.y[0]))])[:, None]
+        xr, yr = trajectory.positions(t + self.taus)
+        x = np.concatenate([xr, xr + (float(pose[0]) - float(xr[0]))])[:, None]
+        y = np.concatenate([yr, yr + (float(pose[1]) - float(yr[0]))])[:, None]
         cx, cy = self._centres[:, 0], self._centres[:, 1]
         if self._moving:  # (2 K, obstacles): each where it will be
             cx = cx + self._taus * self._velocities[:, 0]

@@ -10,7 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import numpy as np
 from p3at_nmpc.config import SharedConfig
-from p3at_nmpc.trajectory import Circle, FigureEight, make_trajectory, Trajectory, Waypoints
+from p3at_nmpc.trajectory import (Circle, FigureEight, make_trajectory, Standstill, Trajectory,
+                                  Waypoints)
 import pytest
 from scipy.integrate import cumulative_trapezoid
 from scipy.optimize import minimize_scalar
@@ -244,3 +245,13 @@ def test_make_trajectory_builds_the_configured_kind():
                                       trajectory_closed=False, trajectory_speed=0.7))
     assert isinstance(wp, Waypoints)
     assert (wp.closed, wp.speed) == (False, 0.7)
+
+
+@pytest.mark.parametrize('trajectory', [Circle((1.0, -1.0), 2.0, 0.5),
+                                        Standstill(np.array([1.0, 2.0, 0.3]))])
+def test_positions_are_those_of_the_full_evaluation(trajectory):
+    t = np.linspace(0.0, 30.0, 61)
+    x, y = trajectory.positions(t)
+    full = trajectory(t)
+    np.testing.assert_array_equal(np.stack([x, y]), np.stack([full.x, full.y]))
+    assert np.shape(trajectory.positions(2.0)[0]) == ()
