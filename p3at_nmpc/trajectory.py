@@ -180,6 +180,12 @@ class ArcSpline:
         normal = (d2 - np.sum(d1 * d2, axis=-1)[..., None] * d1 / norm2) / norm2
         return p, tangent, normal
 
+    def position(self, s: np.ndarray) -> np.ndarray:
+        """Return ``X`` alone (``s.shape + (2,)``) at arc lengths ``s`` (clipped)."""
+        if self.closed:
+            s = np.mod(s, self.length)
+        return self._spline(self._u_of_s(np.clip(s, 0.0, self.length)))
+
     def curvature(self, s: np.ndarray) -> np.ndarray:
         """Return the signed curvature ``X_s x X_ss`` [1/m] at arc lengths ``s``."""
         _, d1, d2 = self.at(s)
@@ -209,10 +215,22 @@ class OnSpline(Trajectory):
         acc = d2 * (ds ** 2)[..., None] + d1 * dds[..., None]
         return (p[..., 0], p[..., 1], vel[..., 0], vel[..., 1], acc[..., 0], acc[..., 1])
 
+    def positions(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return the reference positions ``xr, yr`` at time(s) ``t`` only."""
+        p = self.spline.position(self._arc(np.asarray(t, dtype=float))[0])
+        return p[..., 0], p[..., 1]
+
     def _heading(self, t, dx, dy, moving):
-        """Return the spline's tangent direction (also where the reference stands still)."""
+        """
+        Return the spline's tangent direction (also where the reference stands still).
+
+        Where it moves (``s' > 0``) the velocity lies along the tangent: no second
+        evaluation of the spline.
+        """
+        if np.all(moving):
+            return np.arctan2(dy, dx)
         tangent = self.spline.at(self._arc(t)[0])[1]
-        return np.arctan2(tangent[..., 1], tangent[..., 0])
+        return np.where(moving, np.arctan2(dy, dx), np.arctan2(tangent[..., 1], tangent[..., 0]))
 
 
 class Waypoints(OnSpline):

@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 import numpy as np
 from p3at_nmpc.config import SharedConfig
-from p3at_nmpc.trajectory import (Circle, FigureEight, make_trajectory, Standstill, Trajectory,
-                                  Waypoints)
+from p3at_nmpc.trajectory import (ArcSpline, Circle, FigureEight, make_trajectory, Standstill,
+                                  Trajectory, Waypoints)
 import pytest
 from scipy.integrate import cumulative_trapezoid
 from scipy.optimize import minimize_scalar
@@ -255,3 +255,17 @@ def test_positions_are_those_of_the_full_evaluation(trajectory):
     full = trajectory(t)
     np.testing.assert_array_equal(np.stack([x, y]), np.stack([full.x, full.y]))
     assert np.shape(trajectory.positions(2.0)[0]) == ()
+
+
+def test_a_route_s_positions_and_headings_need_one_spline_evaluation_each():
+    spline = ArcSpline(np.array([[0.0, 0.0], [1.5, 0.8], [3.0, 0.0]]))
+    route = Waypoints([0.0, 1.5, 3.0], [0.0, 0.8, 0.0], 0.5, closed=False)
+    t = np.linspace(0.0, 2.0 * route.duration, 101)  # moving, then standing at the end
+    full = route(t)
+    x, y = route.positions(t)
+    np.testing.assert_array_equal(np.stack([x, y]), np.stack([full.x, full.y]))
+    tangent = route.spline.at(route._arc(t)[0])[1]
+    np.testing.assert_allclose(full.theta, np.arctan2(tangent[:, 1], tangent[:, 0]),
+                               atol=1e-12)
+    np.testing.assert_array_equal(spline.position(np.array([0.0, spline.length])),
+                                  spline.at(np.array([0.0, spline.length]))[0])
