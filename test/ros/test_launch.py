@@ -39,10 +39,12 @@ def _launch(out: Path, *options: str) -> subprocess.CompletedProcess:
 
 # Bounds on the distance to the nominal path after the 10 s transient, which includes the
 # pass round the obstacle (measured: 0.14 m for MHE-NMPC, 0.16 m for EKF-DFL over 25 s), and
-# in free space, more than 1 m from the obstacle (measured: 0.028 m and 0.025 m).
+# in free space, more than 1 m from the obstacle (measured: 0.028 m and 0.025 m).  The hybrid
+# passes the obstacle as the NMPC does and tracks in free space as the DFL does.
 @pytest.mark.parametrize('estimator, controller, path_bound, free_bound', [
     ('mhe', 'nmpc', 0.25, 0.06),
     ('ekf', 'dfl', 0.30, 0.10),
+    ('ekf', 'hybrid', 0.25, 0.06),
 ])
 def test_launch_records_reports_and_leaves_nothing_behind(tmp_path, estimator, controller,
                                                           path_bound, free_bound):
