@@ -204,28 +204,27 @@ class DflController:
             self.rejoin = plan_rejoin(np.asarray(pose[:2], dtype=float), self._xi * heading,
                                       self._nominal, t, rejoin)
 
-    def predict(self, pose: np.ndarray, t: float, h: float, steps: int,
-                substeps: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    def predict(self, pose: np.ndarray, t: float, h: float,
+                steps: int) -> tuple[np.ndarray, np.ndarray]:
         """
         Simulate the DFL-controlled robot (1) from ``pose`` at ``t``, ``steps`` intervals of ``h``.
 
-        The law (its detour included) is sampled ``substeps`` times an interval, each command
-        held over its part (RK4).  Returns the poses at the interval ends (``steps + 1``, 3),
-        heading unwrapped, and the controls (``steps``, 2), each the mean of its interval's
-        commands.  The controller's state is the same afterwards as before.
+        The law (its detour included: a warm start that goes round the obstacle) is sampled
+        once an interval, its command held over it (RK4, two steps).  Returns the poses at the
+        interval ends (``steps + 1``, 3), heading unwrapped, and the commands (``steps``, 2);
+        the controller's state is the same afterwards as before.  (Sampled at the control
+        period instead, the prediction of 5 s cost three times as much for an NMPC start no
+        closer to the DFL's command.)
         """
         saved = (self._xi, self._xi_dot, self._t, self.detour, self._detoured, self.rejoin)
         poses = np.empty((steps + 1, 3))
-        controls = np.zeros((steps, 2))
+        controls = np.empty((steps, 2))
         x = np.array(pose, dtype=float).reshape(3)
         poses[0] = x
-        tau = h / substeps
         try:
             for k in range(steps):
-                for j in range(substeps):
-                    u, _ = self.compute(x, t + (k * substeps + j) * tau)
-                    x = rk4_np(x, u, tau)
-                    controls[k] += u / substeps
+                controls[k], _ = self.compute(x, t + k * h)
+                x = rk4_np(x, controls[k], h, 2)
                 poses[k + 1] = x
         finally:
             (self._xi, self._xi_dot, self._t, self.detour, self._detoured,

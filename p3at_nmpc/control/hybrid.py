@@ -254,8 +254,7 @@ class HybridController:
         self.limit.active = self._last is not None
         if self.mode == NMPC:
             spec = self.nmpc.ocp.spec
-            substeps = max(1, math.ceil(spec.horizon_dt / self.dt - 1e-9))  # the law's rate
-            X, U = self.dfl.predict(pose, t, spec.horizon_dt, spec.horizon_steps, substeps)
+            X, U = self.dfl.predict(pose, t, spec.horizon_dt, spec.horizon_steps)
             self.nmpc.warm_start(X, U, t)
         else:
             self.dfl.take_over(self._last if self._last is not None else np.zeros(2), pose, t,

@@ -6,6 +6,7 @@ import numpy as np
 from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.control.dfl import DflConfig, DflController
 from p3at_nmpc.interfaces import Controller
+from p3at_nmpc.model import rk4_np
 from p3at_nmpc.obstacles import Obstacle
 from p3at_nmpc.trajectory import Circle
 import pytest
@@ -57,11 +58,12 @@ def test_predict_follows_the_unicycle_and_leaves_the_controller_as_it_was():
     controller = DflController(DflConfig(), CIRCLE)
     pose = np.array([2.3, 0.0, 1.77])
     controller.compute(pose, 0.0)
-    poses, controls = controller.predict(pose, 0.1, 0.25, 20, 3)
+    poses, controls = controller.predict(pose, 0.1, 0.25, 20)
     assert poses.shape == (21, 3) and controls.shape == (20, 2)
     np.testing.assert_array_equal(poses[0], pose)
+    np.testing.assert_allclose(poses[1], rk4_np(pose, controls[0], 0.25, 2))
     ref = CIRCLE(0.1 + 0.25 * 20)
-    assert np.hypot(poses[-1, 0] - ref.x, poses[-1, 1] - ref.y) < 0.1  # it converges
+    assert np.hypot(poses[-1, 0] - ref.x, poses[-1, 1] - ref.y) < 0.15  # from 0.3 m off
     twin = DflController(DflConfig(), CIRCLE)
     twin.compute(pose, 0.0)
     np.testing.assert_array_equal(controller.compute(pose, 0.1)[0], twin.compute(pose, 0.1)[0])
