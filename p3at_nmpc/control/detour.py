@@ -199,27 +199,45 @@ def _exit_time(nominal: Nominal, center: np.ndarray, r_outer: float, t: float,
     Return when the nominal leaves the zone after passing the obstacle (``t``: past it).
 
     The first time at or after ``t`` at which the nominal is outside ``r_outer`` and moving
-    away from the centre, refined by bisection where it crosses ``r_outer``; None if it does
-    not happen within ``max_duration``.
+    away from the centre, refined where it crosses ``r_outer`` (to within 1e-6 of
+    ``resolution``); None if it does not happen within ``max_duration``.  The grid is
+    searched in windows of :data:`_WINDOW` points, so that the cost follows the time to the
+    exit, not ``max_duration`` (a route's reference costs some microseconds a point).
     """
     times = t + np.arange(0.0, max_duration + resolution, resolution)
-    positions, _ = nominal(times)
-    dist = np.hypot(*(positions - center).T)
-    away = np.append(np.diff(dist) >= 0.0, True)
-    candidates = np.flatnonzero((dist >= r_outer) & away)
-    if not candidates.size:
-        return None
-    k = int(candidates[0])
-    if k == 0 or dist[k - 1] >= r_outer:
-        return float(times[k])
-    lo, hi = float(times[k - 1]), float(times[k])
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        p, _ = nominal(np.array([mid]))
-        if float(np.hypot(*(p[0] - center))) < r_outer:
-            lo = mid
-        else:
-            hi = mid
+    before = None  # the distance at the point before the window
+    for start in range(0, len(times), _WINDOW):
+        end = min(start + _WINDOW + 1, len(times))  # one point on, for "moving away"
+        positions, _ = nominal(times[start:end])
+        dist = np.hypot(*(positions - center).T)
+        away = np.diff(dist) >= 0.0
+        if end == len(times):
+            away = np.append(away, True)
+        candidates = np.flatnonzero((dist[:len(away)] >= r_outer) & away)
+        if candidates.size:
+            k = int(candidates[0])
+            previous = dist[k - 1] if k > 0 else before
+            if previous is None or previous >= r_outer:
+                return float(times[start + k])
+            return _crossing(nominal, center, r_outer, float(times[start + k - 1]),
+                             float(times[start + k]))
+        before = dist[len(away) - 1]
+    return None
+
+
+#: Grid points per window of :func:`_exit_time` (5 s at the default resolution).
+_WINDOW = 250
+
+
+def _crossing(nominal: Nominal, center: np.ndarray, r_outer: float, lo: float,
+              hi: float) -> float:
+    """Return the first time in ``[lo, hi]`` the nominal is outside ``r_outer`` (+1e-6 span)."""
+    for _ in range(4):  # each round narrows the span 32-fold
+        times = np.linspace(lo, hi, 33)
+        positions, _ = nominal(times)
+        outside = np.flatnonzero(np.hypot(*(positions - center).T) >= r_outer)
+        k = int(outside[0]) if outside.size else 32
+        lo, hi = float(times[max(k - 1, 0)]), float(times[k])
     return hi
 
 

@@ -3,7 +3,8 @@
 from hypothesis import given, settings
 from hypothesis import strategies as st
 import numpy as np
-from p3at_nmpc.control.detour import needs_detour, plan_detour, plan_rejoin, segment_distance
+from p3at_nmpc.control.detour import (_exit_time, needs_detour, plan_detour, plan_rejoin,
+                                      segment_distance)
 from p3at_nmpc.obstacles import Obstacle
 from p3at_nmpc.trajectory import Circle
 import pytest
@@ -146,3 +147,36 @@ def test_a_rejoin_runs_from_the_robot_state_to_the_nominal_state():
     p0, p1, p2 = (rejoin.point(2.0 + d)[0] for d in (-h, 0.0, h))
     np.testing.assert_allclose(rejoin.point(2.0)[2], (p2 - 2 * p1 + p0) / h ** 2, atol=1e-5)
     np.testing.assert_allclose(rejoin.point(5.0)[0], [1.5, 0.0])  # held at the end
+
+
+def _exit_by_bisection(nominal, center, r_outer, t, max_duration, resolution):
+    """Return the exit time as the whole grid and 40 bisections give it (the reference)."""
+    times = t + np.arange(0.0, max_duration + resolution, resolution)
+    dist = np.hypot(*(nominal(times)[0] - center).T)
+    away = np.append(np.diff(dist) >= 0.0, True)
+    k = int(np.flatnonzero((dist >= r_outer) & away)[0])
+    if k == 0 or dist[k - 1] >= r_outer:
+        return float(times[k])
+    lo, hi = float(times[k - 1]), float(times[k])
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if float(np.hypot(*(nominal(np.array([mid]))[0][0] - center))) < r_outer:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+@pytest.mark.parametrize('t, r_outer', [(0.0, 1.0), (5.0, 1.0), (11.0, 0.8), (12.6, 1.2),
+                                        (3.0, 0.3)])
+def test_the_windowed_exit_search_finds_the_whole_grid_s_exit(t, r_outer):
+    circle = Circle((0.0, 0.0), 2.0, 0.5)
+
+    def nominal(times):
+        r = circle(times)
+        return np.stack([r.x, r.y], axis=-1), np.stack([r.dx, r.dy], axis=-1)
+
+    center = np.array([-2.0, 0.0])  # on the circle, passed at 4 pi s (and 12 pi s ...)
+    found = _exit_time(nominal, center, r_outer, t, 120.0, 0.02)
+    assert abs(found - _exit_by_bisection(nominal, center, r_outer, t, 120.0, 0.02)) < 1e-6
+    assert _exit_time(nominal, np.array([0.0, 0.0]), 3.0, t, 30.0, 0.02) is None  # never out
