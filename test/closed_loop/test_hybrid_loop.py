@@ -1,14 +1,14 @@
 """
-The hybrid in the nodes' loops, in-process: against the DFL and the NMPC on the same seed.
+The hybrid in the nodes' loops, in-process: against the DFL and the NMPC on the same seeds.
 
-On the paper's scenario and on the off-origin circle with two obstacles (faster, obstacles of
-0.25 m and 0.5 m), with the EKF, each controller run by :func:`p3at_nmpc.app.system.simulation`
-from the shipped parameters: the hybrid must not collide, must track in free space within
-``FREE_SPACE`` of the DFL, pass the obstacles within ``CLEARANCE`` of the NMPC's least
-clearance and take well under the NMPC's compute time per step (a coarse ratio of two means of
-one test run).  Over a long run every switch's command step stays within ``limits.a_max dt``
-and ``hybrid.w_accel_max dt``; a robot circling at the switching distance of an obstacle does
-not chatter.  ``pytest -s`` prints the figures.
+On the paper's scenario and on a route past two obstacles (:mod:`support.two_obstacles`), with
+the EKF, each controller run by :func:`p3at_nmpc.app.system.simulation` from the shipped
+parameters: the hybrid must not collide, must track in free space within ``FREE_SPACE`` of the
+DFL, pass the obstacles within ``CLEARANCE`` of the NMPC's least clearance and take less
+compute time per step than the NMPC (a coarse ratio of two means of one test run, bound per
+world).  Over a long run every switch's command step stays within ``limits.a_max dt`` and
+``hybrid.w_accel_max dt``; a robot hovering at the switching distance of an obstacle does not
+chatter.  ``pytest -s`` prints the figures.
 """
 
 import numpy as np
@@ -18,42 +18,56 @@ from p3at_nmpc.control.hybrid import HybridConfig
 from p3at_nmpc.evaluation.metrics import compute_metrics, World
 from p3at_nmpc.evaluation.scenarios import flat, SCENARIOS
 import pytest
+from support import two_obstacles
 import yaml
 
 #: Free-space tracking RMS at most this times the DFL's (the issue's 10 %).
 FREE_SPACE = 1.10
 #: The least clearance within this of the NMPC's [m]: both pass on (19)'s inflated circle.
 CLEARANCE = 0.02
-#: Mean compute time per step at most this share of the NMPC's.  The DFL runs most of the time,
-#: but the compiled RTI is fast (0.4 ms a step here) and the DFL in Python with the rule takes
-#: a third of it; near obstacles, where the hybrid runs the NMPC, the NMPC's steps cost the
-#: most.  Measured: 0.35-0.47 on the paper's scenario, 0.62-0.77 on the off-origin circle,
-#: whose two obstacles keep the NMPC on for 31 % of the time.
-COMPUTE = 0.8
+#: Mean compute time per step at most this share of the NMPC's.  The compiled RTI is fast (0.4
+#: to 0.6 ms a step here) and a DFL step in Python, with the rule, takes a quarter to a half of
+#: it; near obstacles, where the hybrid runs the NMPC, the NMPC's steps cost the most, and
+#: engaging it costs a prediction of the DFL (a few ms).  Measured on quiet cores: 0.35-0.47 on
+#: the paper's circle (the NMPC on 16 % of the time); 0.9 on the route, whose two obstacles in
+#: 27 s keep the NMPC on for a third of the time and whose reference, a timed spline, costs
+#: 0.14 ms an evaluation (the rule evaluates it once more per step): there the hybrid saves
+#: little.
+COMPUTE = {'paper': 0.6, 'route': 1.0}
 
 
-def _overrides(scenario, extra=()):
+def _overrides(scenario, extra=(), directory=None):
+    if scenario == 'route':
+        values = two_obstacles.parameters(directory)
+    else:
+        values = flat(SCENARIOS[scenario])
     return [f'{k}={yaml.safe_dump(v, default_flow_style=True).strip()}'
-            for k, v in flat(SCENARIOS[scenario]).items()] + list(extra)
+            for k, v in values.items()] + list(extra)
 
 
-def _run(controller, scenario='paper', duration=60.0, extra=()):
+def _run(controller, scenario='paper', duration=60.0, extra=(), directory=None):
     """Run ``controller`` with the EKF; return the run, its metrics and the simulation."""
     values = node_values([default_params_file()], 'ekf', controller,
-                         _overrides(scenario, extra))
+                         _overrides(scenario, extra, directory))
+    if scenario == 'route':
+        duration = two_obstacles.DURATION
     sim = simulation('ekf', controller, values, duration)
     run = sim.run()
-    return run, compute_metrics(run, World.from_config(sim.shared)), sim
+    transient = two_obstacles.TRANSIENT if scenario == 'route' else 10.0
+    return run, compute_metrics(run, World.from_config(sim.shared), transient=transient), sim
 
 
-@pytest.mark.parametrize('scenario', ['paper', 'off_origin'])
-def test_the_hybrid_tracks_like_the_dfl_passes_like_the_nmpc_and_computes_less(scenario):
-    figures = {c: _run(c, scenario) for c in ('dfl', 'nmpc', 'hybrid')}
+@pytest.mark.parametrize('scenario', ['paper', 'route'])
+@pytest.mark.parametrize('seed', [1, 2, 3])
+def test_the_hybrid_tracks_like_the_dfl_passes_like_the_nmpc_and_computes_less(
+        tmp_path, scenario, seed):
+    figures = {c: _run(c, scenario, extra=[f'seed={seed}'], directory=tmp_path)
+               for c in ('dfl', 'nmpc', 'hybrid')}
     (dfl, nmpc, hybrid) = (figures[c][1] for c in ('dfl', 'nmpc', 'hybrid'))
     run, _, sim = figures['hybrid']
     values = sim.loop.status().values
-    print(f'\n{scenario}: | controller | path RMS | free-space RMS | min clearance | compute '
-          'mean ms |')
+    print(f'\n{scenario}, seed {seed}: | controller | path RMS | free-space RMS | min clearance | '
+          'compute mean ms |')
     for c, (_, m, _) in figures.items():
         print(f'| {c} | {m.path_rms_m:.4f} | {m.free_space_rms_m:.4f} | '
               f'{m.min_clearance_m:.3f} | {m.compute_mean_ms:.3f} |')
@@ -62,7 +76,7 @@ def test_the_hybrid_tracks_like_the_dfl_passes_like_the_nmpc_and_computes_less(s
     assert hybrid.collisions == 0 and hybrid.min_clearance_m > 0.0
     assert hybrid.free_space_rms_m <= FREE_SPACE * dfl.free_space_rms_m
     assert abs(hybrid.min_clearance_m - nmpc.min_clearance_m) <= CLEARANCE
-    assert hybrid.compute_mean_ms <= COMPUTE * nmpc.compute_mean_ms
+    assert hybrid.compute_mean_ms <= COMPUTE[scenario] * nmpc.compute_mean_ms
     assert set(run.mode) == {'dfl', 'nmpc'} and values['mode_switches'] >= 2
     assert values['time_dfl_s'] > values['time_nmpc_s']
 

@@ -3,13 +3,13 @@ hybrid_node over real DDS: beside dfl_node and nmpc_node on the same seed, nothi
 
 Three robots (EKF, seed 1; the hybrid, the DFL and the NMPC) run at once, each in its own
 namespace with its own plant, every node a process, one recorder, on the paper's scenario and
-on the off-origin circle with two obstacles (faster, obstacles of 0.25 m and 0.5 m on it).
-From the bag (the independent reader), over the first ``WINDOW`` seconds of each robot's
-trajectory clock: the hybrid does not collide; it tracks in free space within ``FREE_SPACE``
-of the DFL, passes the obstacles within ``CLEARANCE`` of the NMPC's least clearance, and its
-mean compute time per step (``solve_time_ms_mean``, over every step) is below the NMPC's; its
-mode, switches and time in each mode are in the diagnostics and in the bag.  ``pytest -s``
-prints the figures.
+on a route past two obstacles (:mod:`support.two_obstacles`, given by ``path.file``). From the
+bag (the independent reader), over the first ``WINDOW`` seconds of each robot's trajectory
+clock (the paper's circle) or the whole route: the hybrid does not collide; it tracks in free
+space within ``FREE_SPACE`` of the DFL, passes the obstacles within ``CLEARANCE`` of the NMPC's
+least clearance, and its mean compute time per step (``solve_time_ms_mean``, over every step)
+is below the NMPC's; its mode, switches and time in each mode are in the diagnostics and in the
+bag. ``pytest -s`` prints the figures.
 """
 
 from __future__ import annotations
@@ -18,14 +18,17 @@ from p3at_nmpc.evaluation.metrics import compute_metrics
 from p3at_nmpc.evaluation.scenarios import flat, SCENARIOS
 from p3at_nmpc.report.bag_run import read_run
 import pytest
+from support import two_obstacles
 from support.system import (check_ran_and_stopped, Robot, System, truncated,
                             warm_codegen_cache)
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 CONTROLLERS = ('hybrid', 'dfl', 'nmpc')
-WINDOW = 40.0  # [s] after the trajectory clock: the paper's obstacle passed twice
-RUN = 43.0  # [s] of the DDS system once every node reports
+#: Per world: the window compared [s] after the trajectory clock (None: the whole route), the
+#: seconds the system runs once every node reports, the metrics' transient [s].
+WORLDS = {'paper': (40.0, 43.0, 10.0),  # the paper's obstacle passed twice
+          'route': (None, two_obstacles.DURATION, two_obstacles.TRANSIENT)}
 #: As in-process (test/closed_loop/test_hybrid_loop.py, where the compute bound is argued):
 #: free-space RMS at most 10 % above the DFL's; the least clearance within 2 cm of the NMPC's
 #: [m]; the mean compute time per step at most this share of the NMPC's (the controllers'
@@ -33,7 +36,7 @@ RUN = 43.0  # [s] of the DDS system once every node reports
 #: one sample of 22 ms among 43 doubled the hybrid's).
 FREE_SPACE = 1.10
 CLEARANCE = 0.02
-COMPUTE = 0.8
+COMPUTE = {'paper': 0.7, 'route': 1.0}
 
 
 @pytest.fixture(scope='module')
@@ -42,17 +45,19 @@ def codegen():
 
 
 @pytest.mark.timeout(400)
-@pytest.mark.parametrize('scenario', ['paper', 'off_origin'])
+@pytest.mark.parametrize('scenario', ['paper', 'route'])
 def test_the_hybrid_over_dds_tracks_like_the_dfl_and_passes_like_the_nmpc(tmp_path, codegen,
                                                                           scenario):
-    parameters = flat(SCENARIOS[scenario])
+    window, seconds, transient = WORLDS[scenario]
+    parameters = (two_obstacles.parameters(tmp_path) if scenario == 'route' else
+                  flat(SCENARIOS[scenario]))
     pose = tuple(parameters.get('initial_pose', (2.3, 0.0, 1.7707963267948966)))
     robots = [Robot(c, 'ekf', c, seed=1, initial_pose=pose, parameters=parameters)
               for c in CONTROLLERS]
     system = System(tmp_path, robots, 0.1)
     try:
         system.wait_until_up()
-        system.run(RUN)
+        system.run(seconds)
         codes = system.stop()
     finally:
         system.close()
@@ -60,9 +65,12 @@ def test_the_hybrid_over_dds_tracks_like_the_dfl_and_passes_like_the_nmpc(tmp_pa
     metrics, runs, reported = {}, {}, {}
     for robot in robots:
         recorded = read_run(system.bag_dir, robot.namespace)
-        assert recorded.run.t[-1] >= WINDOW, (robot.namespace, recorded.run.t[-1])
-        runs[robot.controller] = run = truncated(recorded.run, WINDOW)
-        metrics[robot.controller] = compute_metrics(run, recorded.world)
+        run = recorded.run
+        if window is not None:
+            assert run.t[-1] >= window, (robot.namespace, run.t[-1])
+            run = truncated(run, window)
+        runs[robot.controller] = run
+        metrics[robot.controller] = compute_metrics(run, recorded.world, transient=transient)
         reported[robot.controller] = recorded.reported
     hybrid, dfl, nmpc = (metrics[c] for c in CONTROLLERS)
     status = reported['hybrid']['hybrid_controller']
@@ -78,7 +86,7 @@ def test_the_hybrid_over_dds_tracks_like_the_dfl_and_passes_like_the_nmpc(tmp_pa
     assert all(m.collisions == 0 and m.min_clearance_m > 0.0 for m in metrics.values())
     assert hybrid.free_space_rms_m <= FREE_SPACE * dfl.free_space_rms_m
     assert abs(hybrid.min_clearance_m - nmpc.min_clearance_m) <= CLEARANCE
-    assert mean['hybrid'] <= COMPUTE * mean['nmpc']
+    assert mean['hybrid'] <= COMPUTE[scenario] * mean['nmpc']
     assert int(status['mode_switches']) >= 2 and status['mode'] in ('dfl', 'nmpc')
     assert float(status['time_dfl_s']) > float(status['time_nmpc_s']) > 0.0
     assert set(runs['hybrid'].mode) == {'dfl', 'nmpc'}  # the bag places the modes
