@@ -31,8 +31,9 @@ from ..config import SharedConfig
 from ..evaluation.metrics import ALL_COLUMNS, compute_metrics, markdown_table, Metrics, World
 from ..evaluation.run_log import SimResult
 
-__all__ = ['mode_spans', 'plot_trajectory', 'trajectory_figure', 'controls_figure', 'localisation_figure',
-           'compute_time_figure', 'comparison_figure', 'write_report', 'write_json', 'FIGURES']
+__all__ = ['mode_spans', 'plot_trajectory', 'trajectory_figure', 'controls_figure',
+           'localisation_figure', 'compute_time_figure', 'comparison_figure', 'write_report',
+           'write_json', 'FIGURES', 'MODE_COLOURS']
 
 #: The files :func:`write_report` writes beside ``metrics.json`` and ``metrics.md``.
 FIGURES = ('trajectory.png', 'controls.png', 'localisation.png', 'compute_time.png')
