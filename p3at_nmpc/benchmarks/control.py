@@ -14,7 +14,9 @@ convergence at every step by ipopt (tuned: the previous multipliers and a small 
 barrier parameter, the ratio's reference; and with its default options) and by fatrop
 (:mod:`p3at_nmpc.control.converged`), and
 do-mpc 5 (its default collocation and ipopt; a benchmark-only extra, measured only when
-``do_mpc`` imports).  A step is the whole ``compute()`` call, Python included, timed with
+``do_mpc`` imports), and the hybrid of :mod:`p3at_nmpc.control.hybrid` (DFL in free space,
+this NMPC -- the RTI compiled, four slots -- near the obstacle: its mean is what the switch
+saves).  A step is the whole ``compute()`` call, Python included, timed with
 ``time.perf_counter``; one untimed call warms each setup up, and the garbage collector runs
 as it does in a node: on, after the heap built at the start is collected and frozen
 (pausing it hid its collections from the figures).
@@ -37,6 +39,8 @@ from typing import Any
 import numpy as np
 
 from ..config import SharedConfig
+from ..control.dfl import DflConfig
+from ..control.hybrid import HybridConfig, HybridController
 from ..control.nmpc import NmpcConfig, NmpcController
 from ..evaluation.timing import timing_stats
 from ..interfaces import ControlInfo
@@ -63,6 +67,9 @@ SETUPS = {
 }
 #: The RTI that knows no obstacle and avoids the one the plant's laser shows it.
 PERCEIVED = 'rti codegen, perceived (4 slots)'
+
+#: The hybrid's row: its NMPC is the RTI of this setup.
+HYBRID = 'hybrid (rti codegen, 4 slots)'
 
 #: Samples before this time [s] are the transient from the initial offset.
 TRANSIENT = 10.0
@@ -168,6 +175,9 @@ def run(quick: bool = False) -> dict[str, dict[str, float]]:
         figures = results[name] = _measure(shared, controller, steps)
         figures['x_back_to_back'] = figures['mean_ms'] / results[row[back_to_back]]['mean_ms']
     results[PERCEIVED] = _perceived(shared, base, steps)
+    hybrid = HybridController.from_shared(HybridConfig(), shared, base, DflConfig())
+    results[HYBRID if hybrid.nmpc.backend == 'codegen' else
+            HYBRID.replace('codegen', 'vm (no compiler)')] = _measure(shared, hybrid, steps)
     dompc = _dompc_controller(shared, base)
     if dompc is not None:
         results['do-mpc default (collocation, ipopt)'] = _measure(shared, dompc, steps)

@@ -35,6 +35,12 @@ The path runs in polar coordinates ``(rho, phi)`` about ``p_o``:
 
 Position and velocity equal the robot's at ``t1`` and the nominal's at ``t2``, so the law (24)
 is kicked neither when the detour starts nor when the reference resumes.
+
+The same idea hands the robot to the DFL from another controller (the hybrid's NMPC, which
+leaves the robot some decimetres behind its reference past an obstacle): a :class:`Rejoin`
+(:func:`plan_rejoin`) runs from the robot's position and velocity at ``t1`` to the nominal's
+at ``t2``, a cubic Hermite curve in x and y, so that the law starts on its target instead of
+pulling at the whole error with its lightly damped gains.
 """
 
 from __future__ import annotations
@@ -47,7 +53,8 @@ import numpy as np
 
 from ..obstacles import Obstacle
 
-__all__ = ['Detour', 'needs_detour', 'plan_detour', 'segment_distance']
+__all__ = ['Detour', 'Rejoin', 'needs_detour', 'plan_detour', 'plan_rejoin',
+           'segment_distance']
 
 #: ``times (K,) -> (positions (K, 2), velocities (K, 2))`` of the nominal reference.
 Nominal = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -119,6 +126,33 @@ class _Ramp:
                 self.height * b_uu / self.length ** 2)
 
 
+@dataclass(frozen=True)
+class Rejoin:
+    """A reference from the robot's state at ``t1`` to the nominal's at ``t2`` (module text)."""
+
+    t1: float
+    t2: float
+    start: tuple[float, float, float, float]  # x, y, x', y' at t1 [m, m/s]
+    end: tuple[float, float, float, float]  # the nominal's at t2
+
+    def point(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity and acceleration (each (2,)) of the path at time ``t``."""
+        span = self.t2 - self.t1
+        s = min(max((t - self.t1) / span, 0.0), 1.0)
+        out = [_hermite(s, self.start[i], self.end[i], self.start[2 + i] * span,
+                        self.end[2 + i] * span) for i in (0, 1)]
+        return (np.array([out[0][0], out[1][0]]), np.array([out[0][1], out[1][1]]) / span,
+                np.array([out[0][2], out[1][2]]) / span ** 2)
+
+
+def plan_rejoin(robot: np.ndarray, velocity: np.ndarray, nominal: Nominal, t: float,
+                duration: float) -> Rejoin:
+    """Return the :class:`Rejoin` from the robot at ``t`` to the nominal at ``t + duration``."""
+    (p2,), (v2,) = nominal(np.array([t + duration]))
+    return Rejoin(float(t), float(t + duration), (*map(float, robot), *map(float, velocity)),
+                  (*map(float, p2), *map(float, v2)))
+
+
 def _hermite(s: float, p0: float, p1: float, m0: float, m1: float
              ) -> tuple[float, float, float]:
     """Evaluate the cubic Hermite curve on [0, 1] and its first two derivatives at ``s``."""
@@ -165,27 +199,45 @@ def _exit_time(nominal: Nominal, center: np.ndarray, r_outer: float, t: float,
     Return when the nominal leaves the zone after passing the obstacle (``t``: past it).
 
     The first time at or after ``t`` at which the nominal is outside ``r_outer`` and moving
-    away from the centre, refined by bisection where it crosses ``r_outer``; None if it does
-    not happen within ``max_duration``.
+    away from the centre, refined where it crosses ``r_outer`` (to within 1e-6 of
+    ``resolution``); None if it does not happen within ``max_duration``.  The grid is
+    searched in windows of :data:`_WINDOW` points, so that the cost follows the time to the
+    exit, not ``max_duration`` (a route's reference costs some microseconds a point).
     """
     times = t + np.arange(0.0, max_duration + resolution, resolution)
-    positions, _ = nominal(times)
-    dist = np.hypot(*(positions - center).T)
-    away = np.append(np.diff(dist) >= 0.0, True)
-    candidates = np.flatnonzero((dist >= r_outer) & away)
-    if not candidates.size:
-        return None
-    k = int(candidates[0])
-    if k == 0 or dist[k - 1] >= r_outer:
-        return float(times[k])
-    lo, hi = float(times[k - 1]), float(times[k])
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        p, _ = nominal(np.array([mid]))
-        if float(np.hypot(*(p[0] - center))) < r_outer:
-            lo = mid
-        else:
-            hi = mid
+    before = None  # the distance at the point before the window
+    for start in range(0, len(times), _WINDOW):
+        end = min(start + _WINDOW + 1, len(times))  # one point on, for "moving away"
+        positions, _ = nominal(times[start:end])
+        dist = np.hypot(*(positions - center).T)
+        away = np.diff(dist) >= 0.0
+        if end == len(times):
+            away = np.append(away, True)
+        candidates = np.flatnonzero((dist[:len(away)] >= r_outer) & away)
+        if candidates.size:
+            k = int(candidates[0])
+            previous = dist[k - 1] if k > 0 else before
+            if previous is None or previous >= r_outer:
+                return float(times[start + k])
+            return _crossing(nominal, center, r_outer, float(times[start + k - 1]),
+                             float(times[start + k]))
+        before = dist[len(away) - 1]
+    return None
+
+
+#: Grid points per window of :func:`_exit_time` (5 s at the default resolution).
+_WINDOW = 250
+
+
+def _crossing(nominal: Nominal, center: np.ndarray, r_outer: float, lo: float,
+              hi: float) -> float:
+    """Return the first time in ``[lo, hi]`` the nominal is outside ``r_outer`` (+1e-6 span)."""
+    for _ in range(4):  # each round narrows the span 32-fold
+        times = np.linspace(lo, hi, 33)
+        positions, _ = nominal(times)
+        outside = np.flatnonzero(np.hypot(*(positions - center).T) >= r_outer)
+        k = int(outside[0]) if outside.size else 32
+        lo, hi = float(times[max(k - 1, 0)]), float(times[k])
     return hi
 
 

@@ -1,5 +1,8 @@
 """
-The paper's four cases (EKF-DFL, MHE-DFL, MHE-NMPC, EKF-NMPC) over seeds: ``p3at compare``.
+The paper's four cases and the hybrid it proposes, with each estimator: ``p3at compare``.
+
+EKF-DFL, MHE-DFL, MHE-NMPC, EKF-NMPC, and EKF-HYBRID, MHE-HYBRID (DFL in free space, NMPC
+near obstacles) over seeds.
 
 A scenario of the ``estimation`` kind (:data:`~.scenarios.HARD_ESTIMATION`) runs
 :data:`ESTIMATION_CASES` instead: the EKF, the real-time MHE and the converged MHE behind
@@ -58,8 +61,8 @@ from ..config import ConfigError, from_values, param_specs, SharedConfig
 from ..loop.simulation import Simulation
 from ..report.figures import comparison_figure, write_json, write_report
 
-__all__ = ['Case', 'PAPER_CASES', 'ESTIMATION_CASES', 'CASES', 'Scenario', 'SCENARIOS',
-           'node_values', 'system_builder',
+__all__ = ['Case', 'PAPER_CASES', 'HYBRID_CASES', 'ESTIMATION_CASES', 'CASES', 'Scenario',
+           'SCENARIOS', 'node_values', 'system_builder',
            'Comparison', 'Paired', 'with_case', 'paired', 'default_pairs', 'PAIRED_COLUMNS',
            'run_comparison', 'write_comparison', 'Progress', 'add_arguments', 'run']
 
@@ -80,6 +83,8 @@ class Case:
 #: The paper's four cases, in its order (section IV.B).
 PAPER_CASES = (Case('EKF-DFL', 'ekf', 'dfl'), Case('MHE-DFL', 'mhe', 'dfl'),
                Case('MHE-NMPC', 'mhe', 'nmpc'), Case('EKF-NMPC', 'ekf', 'nmpc'))
+#: The hybrid of the paper's conclusion (:mod:`p3at_nmpc.control.hybrid`) with each estimator.
+HYBRID_CASES = (Case('EKF-HYBRID', 'ekf', 'hybrid'), Case('MHE-HYBRID', 'mhe', 'hybrid'))
 
 #: The estimators of a hard-estimation scenario behind the NMPC: the EKF, the real-time MHE
 #: and the MHE solved to convergence at every sample (ipopt).
@@ -87,8 +92,9 @@ ESTIMATION_CASES = (Case('EKF-NMPC', 'ekf', 'nmpc'), Case('MHE-NMPC', 'mhe', 'nm
                     Case('MHE(ipopt)-NMPC', 'mhe', 'nmpc',
                          {'mhe_estimator': {'solver': 'ipopt'}}))
 
-#: The cases of each kind of scenario (:attr:`Scenario.kind`).
-CASES = {'paper': PAPER_CASES, 'estimation': ESTIMATION_CASES}
+#: The cases of each kind of scenario (:attr:`Scenario.kind`): the paper's four and the
+#: hybrid with each estimator (six), or the estimators behind the NMPC.
+CASES = {'paper': PAPER_CASES + HYBRID_CASES, 'estimation': ESTIMATION_CASES}
 
 
 #: The figures whose per-seed differences every comparison gives.

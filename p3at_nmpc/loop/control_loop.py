@@ -33,14 +33,17 @@ At a tick:
 5. The command is recorded for step 2 and for the figures.
 
 Diagnostics (docs/design.md, section 4 keys first): ``solve_time_ms`` (last step),
-``solve_time_ms_max`` (since start), ``status`` (last step's status word), ``iterations``,
-``max_slack`` (the worst obstacle slack since the last publication, so that no step's slack
-goes unseen between two), ``deadline_misses`` (steps whose compute took longer than
-``dt``), ``fallback_steps``; then ``odometry_rejected``, ``active_detour``,
-``infeasible_steps``, ``safety_interventions`` and ``tracking_stops`` (since start),
-``tracking_error_m`` (last step: estimate against the nominal reference) and, with
-obstacles, ``estimate_clearance_m`` (the least clearance of the estimate since the last
-publication; negative: inside an obstacle).  The level is the worst that applies:
+``solve_time_ms_max`` (since start), ``solve_time_ms_mean`` (since start: what a step costs,
+which the once-a-second ``solve_time_ms`` samples too sparsely to tell), ``status`` (last
+step's status word), ``iterations``, ``max_slack`` (the worst obstacle slack since the last
+publication, so that no step's slack goes unseen between two), ``deadline_misses`` (steps
+whose compute took longer than ``dt``), ``fallback_steps``; then ``odometry_rejected``,
+``active_detour``, ``infeasible_steps``, ``safety_interventions`` and ``tracking_stops``
+(since start), ``tracking_error_m`` (last step: estimate against the nominal reference) and,
+with obstacles, ``estimate_clearance_m`` (the least clearance of the estimate since the last
+publication; negative: inside an obstacle); for a controller that switches laws (the
+hybrid), ``mode`` and its switch counts and times (:mod:`.modes`). The level is the worst
+that applies:
 
 - ERROR: a hold that is an error (another publisher on ``cmd_vel``); since the last
   publication, the estimate was inside an obstacle (clearance < 0); or it was inside an
@@ -69,6 +72,7 @@ from typing import Any
 import numpy as np
 
 from .commands import CommandHistory
+from .modes import ModeLog
 from .path_follower import FOLLOWING, PathFollower, PathLimits
 from .perception_loop import PerceptionLoop
 from .status import Log, NullLog, Status, worst
@@ -227,9 +231,12 @@ class ControlLoop:
         self.info: ControlInfo | None = None
         self.estimates_rejected = 0
         self.solve_time_max = 0.0
+        self.solve_time_total = 0.0
+        self.steps = 0
         self.deadline_misses = 0
         self.infeasible_steps = 0
         self.safety_interventions = 0
+        self.modes = ModeLog(self.dt)
         self._waiting = 'no odometry yet'
         self._holds: dict[str, tuple[str, bool]] = {}  # cause: (reason, is an error)
         self._published_level = 0
@@ -252,7 +259,7 @@ class ControlLoop:
         self.safety.set_obstacles(self.controller.obstacles)
 
     def _obstacle_limit(self) -> int | None:
-        return getattr(getattr(self.controller, 'config', None), 'max_obstacles', None)
+        return getattr(self.controller, 'max_obstacles', None)
 
     def configure_perception(self, config: PerceptionConfig) -> None:
         """Take a runtime change of the perception parameters."""
@@ -431,6 +438,7 @@ class ControlLoop:
             self._note_intervention(intervention, u)
         self.info = info
         self._note(info)
+        self.modes.note(info.mode, now)
         self.history.record(now, u)
         alarm = self._published_level != 2 and self._level() == 2
         return Tick(u, info, alarm, route_changed)
@@ -498,6 +506,8 @@ class ControlLoop:
     def _note(self, info: ControlInfo) -> None:
         """Keep the worst figures of the steps since the last publication."""
         self.solve_time_max = max(self.solve_time_max, info.solve_time)
+        self.solve_time_total += info.solve_time
+        self.steps += 1
         if info.solve_time > self.dt:
             self.deadline_misses += 1
         self._worst_slack = max(self._worst_slack, float(info.max_slack))
@@ -576,7 +586,7 @@ class ControlLoop:
                 self.follower.crossed:
             warnings.append(f'the route runs through obstacle(s) {self.follower.crossed}: '
                             '(19) keeps the robot out')
-        limit = getattr(getattr(self.controller, 'config', None), 'max_fallback_steps', None)
+        limit = getattr(self.controller, 'max_fallback_steps', None)
         if self._waiting:
             warnings.insert(0, f'{self._waiting}: commanding zero velocity')
         elif info is not None and info.status == 'invalid_input':
@@ -602,6 +612,7 @@ class ControlLoop:
         values: dict[str, Any] = {
             'solve_time_ms': round(info.solve_time * 1e3, 4) if info else 0.0,
             'solve_time_ms_max': round(self.solve_time_max * 1e3, 4),
+            'solve_time_ms_mean': round(self.solve_time_total / max(self.steps, 1) * 1e3, 4),
             'status': info.status if info else 'waiting',
             'iterations': info.iterations if info else 0,
             'max_slack': round(self._worst_slack, 6),
@@ -616,6 +627,7 @@ class ControlLoop:
         }
         if math.isfinite(self._least_clearance):
             values['estimate_clearance_m'] = round(self._least_clearance, 4)
+        values.update(self.modes.values())
         if self.perception is not None:
             values.update(self.perception.values())
         ok = 'tracking'
