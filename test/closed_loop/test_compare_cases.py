@@ -121,4 +121,4 @@ def test_cli_compare(tmp_path, capsys):
                      '--out', str(tmp_path)]) == 0
     assert '| EKF-NMPC |' in capsys.readouterr().out
     saved = json.loads((tmp_path / 'compare.json').read_text())
-    assert saved['scenario'] == 'free_space' and len(saved['cases']) == 4
+    assert saved['scenario'] == 'free_space' and len(saved['cases']) == 6  # the hybrid's two
