@@ -261,9 +261,26 @@ def _ignore_signals() -> None:
         signal.signal(signum, signal.SIG_IGN)
 
 
+#: Set by the first stop signal once the node spins: :func:`_spin` ends at its next wait.
+_STOP = threading.Event()
+#: Set while :func:`_spin` runs.
+_SPINNING = threading.Event()
+
+
 def _interrupt(signum: int, frame: Any) -> None:
-    """End the spin on the first SIGINT, SIGTERM or SIGHUP; ignore later ones."""
+    """
+    End the spin on the first SIGINT, SIGTERM or SIGHUP; ignore later ones.
+
+    While the node is being built the signal interrupts that (KeyboardInterrupt).  Once it
+    spins, it only sets :data:`_STOP`: raised inside a callback, the exception could land
+    inside rclpy's C++ deserialisation (which calls back into Python to fill a message), come
+    out as a ``TypeError`` and end the node with a traceback and status 1 -- as an EKF node
+    did once in 200 stops.
+    """
     _ignore_signals()
+    if _SPINNING.is_set():
+        _STOP.set()
+        return
     raise KeyboardInterrupt
 
 
@@ -288,14 +305,16 @@ def _spin(node: Node) -> None:
     launcher = _launcher_pid()
     executor = rclpy.get_global_executor()
     executor.add_node(node)
+    _SPINNING.set()
     try:
-        while executor.context.ok():
+        while executor.context.ok() and not _STOP.is_set():
             executor.spin_once(timeout_sec=SPIN_PERIOD)
             if launcher is not None and os.getppid() != launcher:
                 node.get_logger().warning(f'the launcher (process {launcher}) is gone: '
                                           'stopping')
                 return
     finally:
+        _SPINNING.clear()
         executor.remove_node(node)
 
 
