@@ -29,8 +29,7 @@ from p3at_nmpc.evaluation.metrics import compute_metrics, Metrics, World
 from p3at_nmpc.evaluation.scenarios import flat, SCENARIOS
 from p3at_nmpc.report.bag_run import read_run
 import pytest
-from support.system import (check_ran_and_stopped, Robot, System, truncated,
-                            warm_codegen_cache)
+from support.system import Robot, run_system, truncated
 import yaml
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -67,11 +66,6 @@ def _robots(scenario: str) -> list[Robot]:
             for controller in CONTROLLERS for seed in SEEDS]
 
 
-@pytest.fixture(scope='module')
-def codegen():
-    warm_codegen_cache({})
-
-
 @pytest.mark.timeout(400)
 # Ten robots, 31 processes on two cores: in one run of three a tolerance or a node's clean
 # stop failed on one scenario (docs/performance.md). One rerun; a second failure fails.
@@ -79,14 +73,7 @@ def codegen():
 @pytest.mark.parametrize('scenario', ['paper', 'figure_eight', 'off_origin'])
 def test_in_process_and_dds_agree_and_nothing_collides(tmp_path, codegen, scenario):
     robots = _robots(scenario)
-    system = System(tmp_path, robots, 0.1)
-    try:
-        up = system.wait_until_up()
-        system.run(RUN)
-        codes = system.stop()
-    finally:
-        system.close()
-    check_ran_and_stopped(system, codes)
+    system, up = run_system(tmp_path, robots, RUN)
     dds: dict[str, list[Metrics]] = {c: [] for c in CONTROLLERS}
     for robot in robots:
         recorded = read_run(system.bag_dir, robot.namespace)

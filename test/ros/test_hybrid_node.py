@@ -20,8 +20,7 @@ from p3at_nmpc.evaluation.scenarios import flat, SCENARIOS
 from p3at_nmpc.report.bag_run import read_run
 import pytest
 from support import two_obstacles
-from support.system import (check_ran_and_stopped, Robot, System, truncated,
-                            warm_codegen_cache)
+from support.system import Robot, run_system, truncated
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -44,11 +43,6 @@ NMPC_SHARE = {'paper': 0.3, 'route': 0.45}  # measured over DDS: 0.21, 0.34
 COMPUTE = {'paper': 0.85}
 
 
-@pytest.fixture(scope='module')
-def codegen():
-    warm_codegen_cache({})
-
-
 @pytest.mark.timeout(400)
 @pytest.mark.parametrize('scenario', ['paper', 'route'])
 def test_the_hybrid_over_dds_tracks_like_the_dfl_and_passes_like_the_nmpc(tmp_path, codegen,
@@ -59,14 +53,7 @@ def test_the_hybrid_over_dds_tracks_like_the_dfl_and_passes_like_the_nmpc(tmp_pa
     pose = tuple(parameters.get('initial_pose', (2.3, 0.0, 1.7707963267948966)))
     robots = [Robot(c, 'ekf', c, seed=1, initial_pose=pose, parameters=parameters)
               for c in CONTROLLERS]
-    system = System(tmp_path, robots, 0.1)
-    try:
-        system.wait_until_up()
-        system.run(seconds)
-        codes = system.stop()
-    finally:
-        system.close()
-    check_ran_and_stopped(system, codes)
+    system, _ = run_system(tmp_path, robots, seconds)
     metrics, runs, reported = {}, {}, {}
     for robot in robots:
         recorded = read_run(system.bag_dir, robot.namespace)

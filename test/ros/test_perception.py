@@ -23,7 +23,7 @@ from __future__ import annotations
 from p3at_nmpc.evaluation.metrics import compute_metrics
 from p3at_nmpc.report.bag_run import read_run
 import pytest
-from support.system import check_ran_and_stopped, Robot, System, warm_codegen_cache
+from support.system import Robot, run_system
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
@@ -70,11 +70,6 @@ def _robots(tmp_path) -> list[Robot]:
     return robots
 
 
-@pytest.fixture(scope='module')
-def codegen():
-    warm_codegen_cache({})
-
-
 @pytest.mark.timeout(400)
 # Eight robots, 25 processes on two cores (nine, 28, in the fresh-clone verification, where one
 # plant did not stop within 13 s of SIGINT: killed, the run itself passed), the failure the
@@ -82,14 +77,7 @@ def codegen():
 @pytest.mark.flaky(reruns=1)
 def test_obstacles_only_the_plants_know_are_avoided_as_when_known(tmp_path, codegen):
     robots = _robots(tmp_path)
-    system = System(tmp_path, robots, 0.1)
-    try:
-        up = system.wait_until_up()
-        system.run(RUN)
-        codes = system.stop()
-    finally:
-        system.close()
-    check_ran_and_stopped(system, codes)
+    system, up = run_system(tmp_path, robots, RUN)
     rows = {}
     for robot in robots:
         recorded = read_run(system.bag_dir, robot.namespace)

@@ -383,6 +383,24 @@ def check_ran_and_stopped(system: System, codes: dict[str, int]) -> None:
         assert 'Traceback' not in text, (name, text[-3000:])
 
 
+def run_system(tmp_path: Path, robots: list[Robot], seconds: float,
+               dt: float = 0.1) -> tuple[System, float]:
+    """
+    Run ``robots`` for ``seconds`` once every node reports, stop them in order, check each one.
+
+    Return the stopped system (its bag, its witness) and the seconds it took to come up.
+    """
+    system = System(tmp_path, robots, dt)
+    try:
+        up = system.wait_until_up()
+        system.run(seconds)
+        codes = system.stop()
+    finally:
+        system.close()
+    check_ran_and_stopped(system, codes)
+    return system, up
+
+
 def warm_codegen_cache(parameters: dict[str, Any]) -> None:
     """Build the NMPC the nodes will build, so that its C code is compiled and cached."""
     values = load_parameters([CONFIG], 'nmpc_controller')
