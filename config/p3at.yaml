@@ -342,7 +342,7 @@
     path.use_stamps: false
     path.file: ''
     # As for the NMPC.
-    obstacles.from_scan: false
+    obstacles.from_scan: true
     obstacles.scan.max_range: 8.0
     obstacles.scan.range_sigma: 0.01
     obstacles.scan.breakpoint_lambda: 0.1745329252
