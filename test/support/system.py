@@ -138,6 +138,8 @@ class Witness:
         rclpy.init(context=self.context, domain_id=domain)
         self.node = node = Node('load_witness', context=self.context)
         self.sequences: dict[tuple[str, str], list[int]] = defaultdict(list)
+        #: topic -> when it was first heard (``time.monotonic()``)
+        self.first_heard: dict[str, float] = {}
         self.status: dict[str, dict[str, str]] = {}
         for topic in topics:
             relative = _relative(topic)
@@ -153,6 +155,7 @@ class Witness:
 
     def _counter(self, topic: str):
         def record(data: bytes, info: dict[str, Any]) -> None:
+            self.first_heard.setdefault(topic, time.monotonic())
             self.sequences[(topic, '')].append(info['publication_sequence_number'])
         return record
 
@@ -353,6 +356,32 @@ class System:
         assert not foreign, f'DDS domain {self.domain} is not ours alone: {foreign}'
         return LoadSample(wall, load, cpu, (busy1 - busy0) / max(total1 - total0, 1e-9))
 
+    def drive(self, seconds: float) -> None:
+        """
+        Run until every robot has driven ``seconds``, counted from its first reference.
+
+        A controller starts its trajectory clock (and its references) once it has an estimate
+        and its ``cmd_vel`` a subscriber, which in CI came 3 s after every node reported, with
+        thirty processes on two cores; a run that
+        is to cover ``seconds`` of every robot's trajectory waits for the latest of them
+        (up to ``STARTUP_TIMEOUT`` more).
+        """
+        topics = [r.prefix + 'reference/current' for r in self.robots]
+        self.run(seconds)
+        deadline = time.monotonic() + STARTUP_TIMEOUT
+        while True:
+            heard = [self.witness.first_heard.get(t) for t in topics]
+            if None in heard:
+                assert time.monotonic() < deadline, (
+                    f'no reference from {[t for t, h in zip(topics, heard) if h is None]}\n'
+                    + self.logs())
+                remaining = 1.0
+            else:
+                remaining = max(heard) + seconds - time.monotonic()
+                if remaining <= 0.0:
+                    return
+            self.run(min(1.0, remaining))
+
     def stop(self) -> dict[str, int]:
         """Stop the controllers, then the estimators, the plants and the recorder."""
         codes = {}
@@ -386,14 +415,15 @@ def check_ran_and_stopped(system: System, codes: dict[str, int]) -> None:
 def run_system(tmp_path: Path, robots: list[Robot], seconds: float,
                dt: float = 0.1) -> tuple[System, float]:
     """
-    Run ``robots`` for ``seconds`` once every node reports, stop them in order, check each one.
+    Run ``robots`` until each has driven ``seconds`` once every node reports, stop them in order,
+    check each one.
 
     Return the stopped system (its bag, its witness) and the seconds it took to come up.
     """
     system = System(tmp_path, robots, dt)
     try:
         up = system.wait_until_up()
-        system.run(seconds)
+        system.drive(seconds)
         codes = system.stop()
     finally:
         system.close()
