@@ -83,7 +83,7 @@
     rate: 100.0
     # The other robots of this world, by namespace: the plant reads their ground_truth/odom,
     # draws them into its scan and counts robot collisions. Empty: a world of its own. A peer
-    # silent for peer_timeout [s] is left out.
+    # silent for peer_timeout [s] is left out. (The controllers read the same two, below.)
     world.peers: []
     world.peer_timeout: 1.0
     # No valid cmd_vel for this long stops the robot [s] (RosAria uses 0.6 s).
@@ -188,6 +188,13 @@
 
 /**/nmpc_controller:
   ros__parameters:
+    # The other robots of this world (as for the plant): avoided along their
+    # controller/predicted_path if ranked before this robot by namespace, where they stand if
+    # ranked after it; a plan older than plan_timeout [s] is stale (constant velocity from
+    # the peer's odometry/filtered instead). Every controller reads these three.
+    world.peers: []
+    world.peer_timeout: 1.0
+    world.plan_timeout: 0.5
     # No odometry yet, or none for this long: command zero velocity [s]. The trajectory
     # clock starts when the first valid odometry arrives, and stands still while the
     # controller holds the robot for a fault (stale odometry, infeasible avoidance, ...).

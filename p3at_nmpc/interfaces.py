@@ -59,8 +59,9 @@ class ControlInfo:
     What a controller reports about one step (published in the diagnostics).
 
     ``predicted`` is the predicted world-frame trajectory (N + 1, 3), empty for controllers
-    without a prediction; ``status`` is a short solver status word; ``mode`` the law of a
-    controller that switches between laws (the hybrid: ``dfl`` or ``nmpc``), '' for one law.
+    without a prediction, its poses ``predicted_dt`` seconds apart from the step's time;
+    ``status`` is a short solver status word; ``mode`` the law of a controller that switches
+    between laws (the hybrid: ``dfl`` or ``nmpc``), '' for one law.
     """
 
     solve_time: float = 0.0  # [s] wall time of this step
@@ -69,6 +70,7 @@ class ControlInfo:
     max_slack: float = 0.0
     fallback_steps: int = 0  # consecutive steps on the shifted previous plan
     predicted: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    predicted_dt: float = 0.0  # [s] between the predicted poses
     reference: np.ndarray = field(default_factory=lambda: np.zeros(5))  # x, y, th, vr, wr
     active_detour: bool = False
     mode: str = ''

@@ -24,8 +24,8 @@ import numpy as np
 
 from .config import SharedConfig
 
-__all__ = ['Obstacle', 'obstacles_from_config', 'constraint_19', 'penetration', 'clearance',
-           'same_obstacles', 'TRACK_TOLERANCE']
+__all__ = ['Obstacle', 'on_path', 'obstacles_from_config', 'constraint_19', 'penetration',
+           'clearance', 'same_obstacles', 'TRACK_TOLERANCE']
 
 #: Two obstacle lists are the same obstacles, moved, when each keeps its place in the list
 #: within this distance and radius [m] (a perceived obstacle refined from scan to scan).
@@ -37,8 +37,12 @@ class Obstacle:
     """
     A circular obstacle: centre ``(x, y)`` [m], radius [m], relative back-off ``epsilon``.
 
-    It moves at the constant velocity ``(vx, vy)`` [m/s] (zero: it stands);
-    :meth:`moved` is where it is ``dt`` seconds on.
+    It moves at the constant velocity ``(vx, vy)`` [m/s] (zero: it stands), or, with a
+    ``path``, along that time-indexed path (another robot's plan): rows ``(t, x, y)``, ``t``
+    [s] from now, increasing, the centre in between interpolated, before the first row held
+    at it, and after the last carried on at the last segment's velocity; ``(x, y)`` and
+    ``(vx, vy)`` are then the path's point and velocity now.  :meth:`moved` is the obstacle
+    ``dt`` seconds on, :meth:`centres` where it is at given times.
     """
 
     x: float
@@ -47,6 +51,7 @@ class Obstacle:
     epsilon: float = 0.1
     vx: float = 0.0
     vy: float = 0.0
+    path: tuple[tuple[float, float, float], ...] = ()
 
     def __post_init__(self) -> None:
         """Refuse a non-finite centre or a non-positive radius."""
@@ -58,17 +63,36 @@ class Obstacle:
             raise ValueError(f'obstacle back-off must be >= 0, got {self.epsilon}')
         if not (np.isfinite(self.vx) and np.isfinite(self.vy)):
             raise ValueError(f'obstacle velocity must be finite, got ({self.vx}, {self.vy})')
+        if self.path:
+            rows = np.asarray(self.path, dtype=float)
+            if (rows.ndim != 2 or rows.shape[1] != 3 or len(rows) < 2
+                    or not np.all(np.isfinite(rows)) or np.any(np.diff(rows[:, 0]) <= 0.0)):
+                raise ValueError('obstacle path must be two or more finite (t, x, y) rows at '
+                                 'increasing times')
 
     @property
     def moving(self) -> bool:
         """Whether the obstacle moves."""
-        return self.vx != 0.0 or self.vy != 0.0
+        return bool(self.path) or self.vx != 0.0 or self.vy != 0.0
 
     def moved(self, dt: float) -> 'Obstacle':
         """Return the obstacle ``dt`` seconds on (itself if it stands)."""
+        if self.path:
+            return on_path(self.path, self.radius, self.epsilon, dt)
         if not self.moving:
             return self
         return replace(self, x=self.x + self.vx * dt, y=self.y + self.vy * dt)
+
+    def centres(self, times: np.ndarray) -> np.ndarray:
+        """Return the centre at each of ``times`` (..., [s] from now), shape (..., 2)."""
+        t = np.asarray(times, dtype=float)
+        if not self.path:
+            return np.stack([self.x + t * self.vx, self.y + t * self.vy], axis=-1)
+        rows = np.asarray(self.path, dtype=float)
+        (t0, x0, y0), (t1, x1, y1) = rows[-2], rows[-1]
+        beyond = np.maximum(t - t1, 0.0) / (t1 - t0)
+        return np.stack([np.interp(t, rows[:, 0], rows[:, 1]) + beyond * (x1 - x0),
+                         np.interp(t, rows[:, 0], rows[:, 2]) + beyond * (y1 - y0)], axis=-1)
 
     @property
     def center(self) -> np.ndarray:
@@ -84,6 +108,28 @@ class Obstacle:
     def backoff(self) -> float:
         """``eps r_o``: the width of the ring between the obstacle and its inflated radius [m]."""
         return self.radius * self.epsilon
+
+
+def on_path(path: Sequence[Sequence[float]], radius: float, epsilon: float = 0.1,
+            now: float = 0.0) -> Obstacle:
+    """
+    Return the obstacle of ``radius`` that follows ``path`` (rows ``(t, x, y)``), at ``now``.
+
+    Its ``path`` is re-timed from ``now``; its centre and velocity are the path's then
+    (ValueError for a path that is not two or more finite rows at increasing times).
+    """
+    rows = np.asarray(path, dtype=float)
+    probe = Obstacle(0.0, 0.0, radius, epsilon, path=tuple(map(tuple, rows)))
+    shifted = rows - np.array([now, 0.0, 0.0])
+    (x, y), ahead = probe.centres(np.array([now, now + _VELOCITY_STEP]))
+    vx, vy = (ahead - (x, y)) / _VELOCITY_STEP
+    return Obstacle(float(x), float(y), float(radius), float(epsilon), float(vx), float(vy),
+                    tuple(tuple(float(v) for v in row) for row in shifted))
+
+
+#: The time step over which :func:`on_path` takes the velocity of a path [s] (a difference
+#: quotient: exact on the path's linear segments, away from their corners).
+_VELOCITY_STEP = 1e-3
 
 
 def obstacles_from_config(config: SharedConfig) -> tuple[Obstacle, ...]:
@@ -128,7 +174,10 @@ def penetration(points: np.ndarray, obstacles: Sequence[Obstacle], inflated: boo
     """
     points = np.asarray(points, dtype=float)
     centres, velocities, radii = _geometry(obstacles, inflated)
-    if times is not None:
+    if times is not None and any(o.path for o in obstacles):
+        t = np.asarray(times, dtype=float)
+        centres = np.stack([o.centres(t) for o in obstacles], axis=-2)
+    elif times is not None:
         centres = centres + np.asarray(times, dtype=float)[..., None, None] * velocities
     d = points[..., None, :] - centres
     c = constraint_19(d[..., 0], d[..., 1], radii)

@@ -32,11 +32,12 @@ class PeersConfig:
     peers: tuple[str, ...] = param(
         (), "the other robots in this world, by namespace (e.g. ['robot2', 'robot3']): the "
         'plant reads their ground_truth/odom, draws them into its scan as discs of '
-        'robot_radius and counts robot collisions; empty: a world of its own',
+        'robot_radius and counts robot collisions; a controller avoids them with their '
+        'controller/predicted_path and odometry/filtered; empty: a world of its own',
         name='world.peers', kind='strs', runtime=False)
     peer_timeout: float = param(
-        1.0, 'a peer whose ground truth is older than this is left out of the world [s] '
-        '(its plant stopped)', name='world.peer_timeout', lo=0.0, lo_open=True, hi=60.0)
+        1.0, 'a peer not heard from for this long is left out of the world [s] (its plant '
+        'or its nodes stopped)', name='world.peer_timeout', lo=0.0, lo_open=True, hi=60.0)
 
     def __post_init__(self) -> None:
         """Refuse an empty or repeated namespace (one line, from the parameter check)."""

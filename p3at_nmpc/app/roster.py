@@ -28,6 +28,9 @@ SHARED = 'p3at_nmpc.config:SharedConfig'
 COMMANDS = 'p3at_nmpc.loop.command_mux:CommandConfig'
 #: What the controllers find in the laser scan: obstacles.from_scan, obstacles.scan.*.
 PERCEPTION = 'p3at_nmpc.perception.config:PerceptionConfig'
+#: The sections of a controller that reads the other robots (world.peers).
+FLEET = ('p3at_nmpc.peers:PeersConfig',
+         'p3at_nmpc.perception.peer_predictions:PredictionConfig')
 
 
 @dataclass(frozen=True)
@@ -64,13 +67,13 @@ ROSTER = (
           (SHARED, 'p3at_nmpc.loop.estimator_loop:EstimatorLoopConfig', COMMANDS,
            'p3at_nmpc.estimation.mhe:MheConfig'), 'mhe', 'p3at_nmpc.estimation.mhe:Mhe'),
     Entry('nmpc_node', 'nmpc_controller', 'controller',
-          (SHARED, 'p3at_nmpc.loop.control_loop:ControlLoopConfig', PERCEPTION,
+          (SHARED, 'p3at_nmpc.loop.control_loop:ControlLoopConfig', PERCEPTION, *FLEET,
            'p3at_nmpc.control.nmpc:NmpcConfig'), 'nmpc', 'p3at_nmpc.control.nmpc:NmpcController'),
     Entry('dfl_node', 'dfl_controller', 'controller',
-          (SHARED, 'p3at_nmpc.loop.control_loop:ControlLoopConfig', PERCEPTION,
+          (SHARED, 'p3at_nmpc.loop.control_loop:ControlLoopConfig', PERCEPTION, *FLEET,
            'p3at_nmpc.control.dfl:DflConfig'), 'dfl', 'p3at_nmpc.control.dfl:DflController'),
     Entry('hybrid_node', 'hybrid_controller', 'controller',
-          (SHARED, 'p3at_nmpc.loop.control_loop:ControlLoopConfig', PERCEPTION,
+          (SHARED, 'p3at_nmpc.loop.control_loop:ControlLoopConfig', PERCEPTION, *FLEET,
            'p3at_nmpc.control.nmpc:NmpcConfig', 'p3at_nmpc.control.dfl:DflConfig',
            'p3at_nmpc.control.hybrid:HybridConfig'), 'hybrid',
           'p3at_nmpc.control.hybrid:HybridController', own=3),

@@ -57,7 +57,7 @@ import numpy as np
 from .avoidance import AvoidanceCheck, Blocked, RELEASE_SAMPLES
 from .converged import ConvergedSolver
 from .guards import MAX_TIME, valid_input
-from .ocp import obstacle_slots, OcpSpec, SLOT, TrackingOcp
+from .ocp import obstacle_slots, OcpSpec, TrackingOcp
 from .rti import build_rti
 from .warmstart import PlanShift, SideCommitment
 from ..config import param, SharedConfig
@@ -151,7 +151,7 @@ class NmpcController:
         n_p = self.ocp.n_p
         self._x0 = arg[0:3]
         self._ref = arg[3:3 + 5 * (n + 1)].reshape(n + 1, 5)
-        self._slots = arg[3 + 5 * (n + 1):n_p].reshape(m, SLOT)
+        self._slots = arg[3 + 5 * (n + 1):n_p].reshape(m, self.ocp.slot)
         self._X = arg[n_p:n_p + 3 * (n + 1)].reshape(n + 1, 3)
         self._U = arg[n_p + 3 * (n + 1):n_p + 3 * (n + 1) + 2 * n].reshape(n, 2)
         self._S = arg[n_p + 3 * (n + 1) + 2 * n:]
@@ -159,7 +159,7 @@ class NmpcController:
         self._plan_t = 0.0
         self._offsets = spec.horizon_dt * np.arange(n + 1)
         self._shift = PlanShift(n, spec.horizon_dt)
-        self._commit = SideCommitment(config.commit_margin, spec.horizon_dt)
+        self._commit = SideCommitment(config.commit_margin)
         self._avoidance = AvoidanceCheck(spec.horizon_dt, config.avoidance_lookahead)
         #: Why the last sample stopped the robot (status ``infeasible``), or None.
         self.blocked: Blocked | None = None
@@ -202,7 +202,7 @@ class NmpcController:
         """
         obstacles = tuple(obstacles)
         same = same_obstacles(self.obstacles, obstacles)
-        self._slots[:] = obstacle_slots(obstacles, self.config.max_obstacles)
+        self._slots[:] = obstacle_slots(obstacles, self.ocp.spec)
         self.obstacles = obstacles
         sides = dict(self._commit.sides)
         self._commit.set_obstacles(self._slots)
@@ -321,6 +321,7 @@ class NmpcController:
         info = ControlInfo(status=status, iterations=iterations,
                            max_slack=max(float(self._S.max()), 0.0),
                            fallback_steps=self._fallback, predicted=self._X.copy(),
+                           predicted_dt=self.ocp.spec.horizon_dt,
                            reference=reference)
         info.solve_time = time.perf_counter() - start
         return u, info

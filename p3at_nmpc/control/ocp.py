@@ -40,15 +40,17 @@ Inactive obstacle slots (up to ``max_obstacles``) carry ``active = 0``: their ro
 get an infinite lower bound (a constraint that never binds) and their slack stays zero, so
 obstacles come and go without rebuilding anything.
 
-Moving obstacles.  A slot also carries the obstacle's velocity: (19) at the point of time
-``tau`` after the sample (``k h`` at node k, ``(k + 1/2) h`` at a midpoint) is taken to the
-centre ``p_o + tau v_o``, where a constant-velocity obstacle will be then, not where it was
-seen; a standing obstacle has ``v_o = 0`` and the constraint is the paper's.
+Moving obstacles.  A slot carries the obstacle's centre at each of the ``2 N + 1`` points
+of time at which (19) is stated (``tau = j h / 2``: node k at ``j = 2 k``, the midpoint
+``k + 1/2`` at ``j = 2 k + 1``): (19) at that point is taken to where the obstacle is then,
+not where it was seen -- a constant-velocity obstacle at ``p_o + tau v_o``, another robot
+along the plan it broadcast (:meth:`~p3at_nmpc.obstacles.Obstacle.centres`); a standing
+obstacle has the same centre throughout and the constraint is the paper's.
 
 The parameter vector ``p`` is, column-major, ``x0`` (3), the reference ``[xr, yr, thr, vr,
-wr]`` at the ``N + 1`` nodes (5, N + 1), and the obstacle slots ``[xo, yo, r_o (1 + eps),
-active, vxo, vyo]`` (6, max_obstacles).  The primal vector is ``X`` (3, N + 1), ``U`` (2, N),
-``S``.
+wr]`` at the ``N + 1`` nodes (5, N + 1), and the obstacle slots ``[r_o (1 + eps), active,
+xo_0, yo_0, ..., xo_2N, yo_2N]`` (``slot_size(N)``, max_obstacles).  The primal vector is
+``X`` (3, N + 1), ``U`` (2, N), ``S``.
 """
 
 from __future__ import annotations
@@ -62,10 +64,7 @@ import numpy as np
 from ..model import ca_wrap_angle, error_state, rk4, unicycle
 from ..obstacles import constraint_19, Obstacle
 
-__all__ = ['OcpSpec', 'TrackingOcp', 'obstacle_slots', 'SLOT']
-
-#: Numbers per obstacle slot: ``xo, yo, r_o (1 + eps), active, vxo, vyo``.
-SLOT = 6
+__all__ = ['OcpSpec', 'TrackingOcp', 'obstacle_slots', 'slot_size']
 
 
 @dataclass(frozen=True)
@@ -89,21 +88,30 @@ class OcpSpec:
         return self.horizon_steps * self.horizon_dt
 
 
-def obstacle_slots(obstacles: Sequence[Obstacle], max_obstacles: int) -> np.ndarray:
-    """
-    Return the obstacle part of ``p``: rows ``[xo, yo, r_o (1 + eps), active, vxo, vyo]``.
+def slot_size(horizon_steps: int) -> int:
+    """Return the numbers per obstacle slot: ``r_o (1 + eps)``, active, ``2 N + 1`` centres."""
+    return 2 + 2 * (2 * horizon_steps + 1)
 
+
+def obstacle_slots(obstacles: Sequence[Obstacle], spec: OcpSpec) -> np.ndarray:
+    """
+    Return the obstacle part of ``p``: rows ``[r_o (1 + eps), active, xo_0, yo_0, ...]``.
+
+    Each active row has the obstacle's centre at ``tau = j h / 2``, ``j = 0 .. 2 N``.
     Unused slots are inactive (radius 1 keeps (19) finite).  ValueError if there are more
     obstacles than slots.
     """
     obstacles = tuple(obstacles)
-    if len(obstacles) > max_obstacles:
-        raise ValueError(f'{len(obstacles)} obstacles exceed max_obstacles = {max_obstacles} '
-                         '(fixed when the solver is built)')
-    slots = np.zeros((max_obstacles, SLOT))
-    slots[:, 2] = 1.0
+    if len(obstacles) > spec.max_obstacles:
+        raise ValueError(f'{len(obstacles)} obstacles exceed max_obstacles = '
+                         f'{spec.max_obstacles} (fixed when the solver is built)')
+    n = spec.horizon_steps
+    slots = np.zeros((spec.max_obstacles, slot_size(n)))
+    slots[:, 0] = 1.0
+    times = 0.5 * spec.horizon_dt * np.arange(2 * n + 1)
     for i, o in enumerate(obstacles):
-        slots[i] = (o.x, o.y, o.inflated_radius, 1.0, o.vx, o.vy)
+        slots[i, 0:2] = (o.inflated_radius, 1.0)
+        slots[i, 2:] = o.centres(times).ravel()
     return slots
 
 
@@ -114,7 +122,9 @@ class TrackingOcp:
         """Build the symbolic pieces: the integrator, the residuals, the constraint (19)."""
         self.spec = spec
         n = spec.horizon_steps
-        self.n_p = 3 + 5 * (n + 1) + SLOT * spec.max_obstacles
+        #: Numbers per obstacle slot (:func:`slot_size`).
+        self.slot = slot_size(n)
+        self.n_p = 3 + 5 * (n + 1) + self.slot * spec.max_obstacles
         self.n_w = 3 * (n + 1) + 2 * n + spec.max_obstacles
         x = ca.SX.sym('x', 3)
         u = ca.SX.sym('u', 2)
@@ -135,11 +145,11 @@ class TrackingOcp:
         self.terminal_residual = ca.Function('rN', [x, ref], [sq_m * xe])
 
     def split_p(self, p):
-        """``x0 (3), ref (5, N+1), obstacles (SLOT, n_obs)`` views of a parameter vector."""
+        """``x0 (3), ref (5, N+1), obstacles (slot, n_obs)`` views of a parameter vector."""
         n, m = self.spec.horizon_steps, self.spec.max_obstacles
         x0 = p[0:3]
         ref = ca.reshape(p[3:3 + 5 * (n + 1)], 5, n + 1)
-        obs = ca.reshape(p[3 + 5 * (n + 1):], SLOT, m)
+        obs = ca.reshape(p[3 + 5 * (n + 1):], self.slot, m)
         return x0, ref, obs
 
     def split_w(self, w):
@@ -151,10 +161,10 @@ class TrackingOcp:
         return X, U, S
 
     @staticmethod
-    def obstacle_margin(position, slot, tau):
-        """Return (19) without the slack at ``tau`` [s] after the sample, for a slot."""
-        return constraint_19(position[0] - slot[0] - tau * slot[4],
-                             position[1] - slot[1] - tau * slot[5], slot[2])
+    def obstacle_margin(position, slot, j: int):
+        """Return (19) without the slack at the ``j``-th half-node (``tau = j h / 2``)."""
+        return constraint_19(position[0] - slot[2 + 2 * j], position[1] - slot[3 + 2 * j],
+                             slot[0])
 
     @staticmethod
     def initial_gap(x0, x_node):
@@ -185,12 +195,10 @@ class TrackingOcp:
         U = [ca.SX.sym(f'u{k}', 2) for k in range(n)]
         g, lbg, ubg, eq = [], [], [], []
 
-        h = spec.horizon_dt
-
-        def rows_19(k: int, position, tau: float) -> None:
+        def rows_19(k: int, position, half: int) -> None:
             for j in range(m):
-                g.append(self.obstacle_margin(position, obs[:, j], tau) + Z[k][3 + j])
-                lbg.append(ca.if_else(obs[3, j] > 0.5, 0.0, -ca.inf))
+                g.append(self.obstacle_margin(position, obs[:, j], half) + Z[k][3 + j])
+                lbg.append(ca.if_else(obs[1, j] > 0.5, 0.0, -ca.inf))
                 ubg.append(ca.inf)
                 eq.append(False)
 
@@ -210,10 +218,10 @@ class TrackingOcp:
                 ubg += [0.0] * 3
                 eq += [True] * 3
             else:
-                rows_19(k, xk, k * h)
-            rows_19(k, self.F_mid(xk, U[k]), (k + 0.5) * h)
+                rows_19(k, xk, 2 * k)
+            rows_19(k, self.F_mid(xk, U[k]), 2 * k + 1)
         w.append(Z[n])
-        rows_19(n, Z[n][:3], n * h)
+        rows_19(n, Z[n][:3], 2 * n)
         f += ca.sumsqr(self.terminal_residual(Z[n][:3], ref[:, n]))
         lo, hi = self.primal_bounds()
         order = self.staged_order()

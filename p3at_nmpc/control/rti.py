@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from .ocp import SLOT, TrackingOcp
+from .ocp import TrackingOcp
 
 __all__ = ['build_rti', 'RHO', 'QP_SOLVER']
 
@@ -128,26 +128,24 @@ def _linearisation(ocp: TrackingOcp, x0, ref, obs, Xb, Ub, Sb) -> dict:
     # + dS >= 0, with D_j = d p / d du_j and e what the free response moves p by.
     rows, lba = [], []
     position = ca.SX.sym('p', 2)
-    slot = ca.SX.sym('slot', SLOT)
-    tau = ca.SX.sym('tau')
-    h19 = ocp.obstacle_margin(position, slot, tau)
-    margin = ca.Function('margin_19', [position, slot, tau],
-                         [h19, ca.jacobian(h19, position)])
-    dt = spec.horizon_dt
+    slot = ca.SX.sym('slot', 4)  # the radius, active, and one centre
+    h19 = ocp.obstacle_margin(position, slot, 0)
+    margin = ca.Function('margin_19', [position, slot], [h19, ca.jacobian(h19, position)])
 
-    def rows_19(point, sensitivities: dict, free, at: float) -> None:
+    def rows_19(point, sensitivities: dict, free, half: int) -> None:
         for j in range(m):
-            h, grad = margin(point[0:2], obs[:, j], at)
+            centre = obs[2 + 2 * half:4 + 2 * half, j]
+            h, grad = margin(point[0:2], ca.vertcat(obs[0:2, j], centre))
             row = ca.SX(1, nz)
             for jj, d in sensitivities.items():
                 row[0, 2 * jj:2 * jj + 2] = grad @ d
             row[0, 2 * n + j] = 1.0
             rows.append(row)
             bound = -(h + grad @ free + Sb[j])
-            lba.append(ca.if_else(obs[3, j] > 0.5, bound, -ca.inf))
+            lba.append(ca.if_else(obs[1, j] > 0.5, bound, -ca.inf))
 
     for k in range(1, n + 1):  # at the nodes: p = x_k
-        rows_19(Xb[:, k], {jj: G[k][jj][0:2, :] for jj in range(k)}, f[k][0:2], k * dt)
+        rows_19(Xb[:, k], {jj: G[k][jj][0:2, :] for jj in range(k)}, f[k][0:2], 2 * k)
     # At the midpoints: p = x_{k+1/2} = F_mid(x_k, u_k), linearised in dx_k and du_k.
     fm = ocp.F_mid(x, u)
     mid = ca.Function('mid', [x, u], [fm, ca.jacobian(fm, x), ca.jacobian(fm, u)])
@@ -155,7 +153,7 @@ def _linearisation(ocp: TrackingOcp, x0, ref, obs, Xb, Ub, Sb) -> dict:
         pm, am, bm = mid(Xb[:, k], Ub[:, k])
         sensitivities = {jj: am[0:2, :] @ G[k][jj] for jj in range(k)}
         sensitivities[k] = bm[0:2, :]
-        rows_19(pm, sensitivities, am[0:2, :] @ f[k], (k + 0.5) * dt)
+        rows_19(pm, sensitivities, am[0:2, :] @ f[k], 2 * k + 1)
     lbx = ca.vertcat(ca.vec(ca.vertcat(spec.v_min - Ub[0, :], -spec.w_max - Ub[1, :])), -Sb)
     ubx = ca.vertcat(ca.vec(ca.vertcat(spec.v_max - Ub[0, :], spec.w_max - Ub[1, :])),
                      ca.inf * ca.DM.ones(m))

@@ -88,12 +88,11 @@ class PlanShift:
 class SideCommitment:
     """Commit warm-start nodes that head into an obstacle to one side (see module text)."""
 
-    def __init__(self, margin: float, h: float = 0.25) -> None:
-        """``margin`` [m] beyond the inflated radius (0: off), for plans of ``h`` [s] nodes."""
+    def __init__(self, margin: float) -> None:
+        """``margin`` [m] beyond the inflated radius (0: off)."""
         self.sides: dict[int, float] = {}
-        self.h = float(h)
-        self._obstacles = np.zeros((0, 5))
-        self._times = np.zeros((0, 1))  # the nodes' times [s], kept for their number
+        self._radii = np.zeros(0)
+        self._cx = self._cy = np.zeros((0, 0))  # (nodes 1..N, obstacles): centres then
         self.margin = margin
 
     @property
@@ -104,12 +103,19 @@ class SideCommitment:
     @margin.setter
     def margin(self, value: float) -> None:
         self._margin = float(value)
-        self._near2 = (self._obstacles[:, 2] + 2.0 * self._margin) ** 2
+        self._near2 = (self._radii + 2.0 * self._margin) ** 2
 
     def set_obstacles(self, slots: np.ndarray) -> None:
-        """Take the active obstacle slots (n, SLOT of the OCP); forget sides."""
-        active = slots[slots[:, 3] > 0.5]
-        self._obstacles = np.column_stack([active[:, :3], active[:, 4:6]])
+        """
+        Take the obstacle slots of the OCP (:func:`~.ocp.obstacle_slots`); forget sides.
+
+        The active ones count, each with its centre at the nodes' times (every other
+        half-node of the slot).
+        """
+        active = slots[slots[:, 1] > 0.5]
+        self._radii = active[:, 0]
+        centres = active[:, 2:].reshape(len(active), (slots.shape[1] - 2) // 2, 2)[:, 2::2]
+        self._cx, self._cy = centres[..., 0].T, centres[..., 1].T
         self.margin = self._margin
         self.reset()
 
@@ -123,16 +129,11 @@ class SideCommitment:
 
         Sides are kept by obstacle (active slot order) while any node stays within
         ``r_o (1 + eps) + 2 margin`` of it.  A moving obstacle is taken where it is at each
-        node's time.
+        node's time (``X`` has the slots' N + 1 nodes).
         """
-        if self._margin <= 0.0 or not len(self._obstacles):
+        if self._margin <= 0.0 or not len(self._radii):
             return 0
-        obstacles = self._obstacles
-        if len(self._times) != len(X) - 1:
-            self._times = self.h * np.arange(1, len(X))[:, None]
-        times = self._times
-        cx = obstacles[:, 0] + times * obstacles[:, 3]  # (nodes, obstacles)
-        cy = obstacles[:, 1] + times * obstacles[:, 4]
+        cx, cy = self._cx, self._cy  # (nodes, obstacles)
         dx = X[1:, 0:1] - cx
         dy = X[1:, 1:2] - cy
         d2 = dx * dx + dy * dy
@@ -145,7 +146,7 @@ class SideCommitment:
         moved = 0
         heading = np.stack([np.cos(X[1:, 2]), np.sin(X[1:, 2])], axis=1)
         for j in np.flatnonzero(near):
-            radius = obstacles[j, 2]
+            radius = self._radii[j]
             r_commit = radius + self._margin
             centre = np.column_stack([cx[:, j], cy[:, j]])
             q = np.column_stack([dx[:, j], dy[:, j]])  # X[1:, :2] - centre

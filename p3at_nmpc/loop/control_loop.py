@@ -83,8 +83,10 @@ from ..control.safety import Intervention, SafetyCheck
 from ..interfaces import ControlInfo
 from ..obstacles import clearance, obstacles_from_config, penetration
 from ..paths.timed_path import ProfileLimits
+from ..peers import PeersConfig
 from ..perception.config import PerceptionConfig
 from ..perception.laser import Scan
+from ..perception.peer_predictions import PeerPredictions, PredictionConfig
 from ..trajectory import Standstill
 
 __all__ = ['ControlLoopConfig', 'ControlLoop', 'Tick', 'path_follower', 'perception_loop']
@@ -159,18 +161,24 @@ def path_follower(config: ControlLoopConfig, shared: Any) -> PathFollower | None
                                    config.path_max_length))
 
 
-def perception_loop(config: PerceptionConfig, shared: Any) -> PerceptionLoop | None:
+def perception_loop(config: PerceptionConfig, shared: Any, peers: PeersConfig = PeersConfig(),
+                    prediction: PredictionConfig = PredictionConfig(),
+                    own: str = '') -> PerceptionLoop | None:
     """
-    Return the perception of a controller (None: ``obstacles.from_scan`` is false).
+    Return the perception of a controller (None: no ``obstacles.from_scan``, no ``world.peers``).
 
     Its known obstacles are the standing ones of ``obstacles.*``: one that moves is the
     world's (the plant's), and a controller cannot know where it is now; it finds it in the
-    scan.
+    scan.  With ``peers`` it avoids the other robots too, ranked against ``own`` (this
+    robot's namespace; :mod:`p3at_nmpc.perception.peer_predictions`).
     """
-    if not config.from_scan:
+    predictions = (PeerPredictions(own, peers, prediction, shared.robot_radius,
+                                   shared.obstacle_epsilon) if peers.peers else None)
+    if not config.from_scan and predictions is None:
         return None
-    known = [o for o in obstacles_from_config(shared) if not o.moving]
-    return PerceptionLoop(config, known, shared.laser_mount, shared.obstacle_epsilon)
+    known = [o for o in obstacles_from_config(shared) if not (o.moving and config.from_scan)]
+    return PerceptionLoop(config, known, shared.laser_mount, shared.obstacle_epsilon,
+                          predictions)
 
 
 @dataclass
@@ -266,6 +274,16 @@ class ControlLoop:
         if self.perception is not None:
             self.perception.configure(config)
 
+    def configure_peers(self, config: PeersConfig | PredictionConfig) -> None:
+        """Take a runtime change of ``world.peer_timeout`` or ``world.plan_timeout``."""
+        peers = self.perception.peers if self.perception is not None else None
+        if peers is None:
+            return
+        if isinstance(config, PeersConfig):
+            peers.peers = config
+        else:
+            peers.config = config
+
     def on_scan(self, scan: Scan) -> None:
         """
         Take a laser scan (taken at ``scan.t``): perception places it with the estimate.
@@ -279,6 +297,16 @@ class ControlLoop:
         if reason is not None:
             self.log.warning(f'refused a scan ({self.perception.scans_refused} so far): '
                              f'{reason}', every=5.0)
+
+    def on_peer_plan(self, name: str, times: np.ndarray, poses: np.ndarray) -> None:
+        """Take the plan of peer ``name`` (poses (K, 3) at ``times``; ``world.peers``)."""
+        if self.perception is not None:
+            self.perception.on_peer_plan(name, times, poses)
+
+    def on_peer_estimate(self, name: str, t: float, pose: np.ndarray, v: float) -> None:
+        """Take the estimate of peer ``name`` at ``t`` and its speed ``v`` (``world.peers``)."""
+        if self.perception is not None:
+            self.perception.on_peer_estimate(name, t, pose, v)
 
     def _pose_at(self, t: float) -> np.ndarray:
         """

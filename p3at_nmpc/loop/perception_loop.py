@@ -17,12 +17,17 @@ in the in-process simulation:
   obstacles and the perceived ones, a perceived one that is a known one dropped
   (:func:`~p3at_nmpc.perception.tracking.merge`), each where it is at the tick (moving ones
   carry their velocity into (19)); with a limit (the NMPC's ``max_obstacles``), the nearest
-  ones, in a stable order so that the NMPC keeps its plan round them.
+  ones, in a stable order so that the NMPC keeps its plan round them;
+- with :class:`~p3at_nmpc.perception.peer_predictions.PeerPredictions` (``world.peers``),
+  the other robots too, after the known obstacles and before the perceived ones: what they
+  broadcast (:meth:`PerceptionLoop.on_peer_plan`, :meth:`PerceptionLoop.on_peer_estimate`),
+  and a perceived obstacle that is a peer's footprint seen by the laser dropped (not
+  counted twice).
 
 Diagnostics: ``obstacles_tracked`` (confirmed tracks), ``obstacles_known``,
 ``extraction_time_ms`` (the last scan's) and ``extraction_time_ms_max``, ``scans_used``,
 ``scans_refused`` and, by kind, what the scans held that was not used
-(``scan.dropped.KIND``).
+(``scan.dropped.KIND``); with peers, theirs (``peers_avoided``, ...).
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ from ..obstacles import clearance, Obstacle
 from ..perception.config import PerceptionConfig
 from ..perception.extraction import extract, ScanRefused
 from ..perception.laser import laser_pose, Scan
+from ..perception.peer_predictions import PeerPredictions
 from ..perception.tracking import merge, ObstacleTracker
 from ..perception.visibility import in_view
 
@@ -47,9 +53,11 @@ class PerceptionLoop:
     """Known and perceived obstacles (see the module text)."""
 
     def __init__(self, config: PerceptionConfig, known: Sequence[Obstacle] = (),
-                 mount: Sequence[float] = (0.16, 0.0, 0.0), epsilon: float = 0.1) -> None:
-        """Find obstacles with ``config``, beside ``known``, from a laser at ``mount``."""
+                 mount: Sequence[float] = (0.16, 0.0, 0.0), epsilon: float = 0.1,
+                 peers: PeerPredictions | None = None) -> None:
+        """Find obstacles with ``config`` from a laser at ``mount``; avoid ``known``, ``peers``."""
         self.config = config
+        self.peers = peers
         self.known: tuple[Obstacle, ...] = tuple(known)
         self.mount = tuple(float(v) for v in mount)
         self.tracker = ObstacleTracker(config, epsilon)
@@ -97,11 +105,25 @@ class PerceptionLoop:
         self.extraction_time_total += self.extraction_time
         return None
 
+    def on_peer_plan(self, name: str, times: np.ndarray, poses: np.ndarray) -> bool:
+        """Take a peer's ``controller/predicted_path``; False: unreadable (counted), no peers."""
+        return self.peers is not None and self.peers.on_plan(name, times, poses)
+
+    def on_peer_estimate(self, name: str, t: float, pose: Sequence[float], v: float) -> bool:
+        """Take a peer's ``odometry/filtered``; False (counted) if unreadable or no peers."""
+        return self.peers is not None and self.peers.on_estimate(name, t, pose, v)
+
     def obstacles(self, now: float, position: np.ndarray | None = None,
                   limit: int | None = None) -> tuple[Obstacle, ...]:
         """Return what to avoid at ``now``: the nearest ``limit`` to ``position`` if given."""
+        margin = self.config.merge_margin
         perceived = self.tracker.obstacles(now) if self.config.from_scan else ()
-        found = merge(self.known, perceived, self.config.merge_margin)
+        perceived = merge(self.known, perceived, margin)[len(self.known):]
+        robots = self.peers.obstacles(now) if self.peers is not None else ()
+        if robots:
+            footprints = self.peers.footprints(robots)
+            perceived = merge(footprints, perceived, margin)[len(footprints):]
+        found = self.known + robots + perceived
         if limit is None or len(found) <= limit or position is None:
             return found
         gaps = [float(clearance(np.asarray(position[:2], dtype=float), (o,))) for o in found]
@@ -119,4 +141,6 @@ class PerceptionLoop:
             'scans_refused': self.scans_refused,
         }
         values.update({f'scan.dropped.{k}': v for k, v in sorted(self.dropped.items())})
+        if self.peers is not None:
+            values.update(self.peers.values())
         return values

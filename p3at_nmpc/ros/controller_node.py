@@ -48,6 +48,7 @@ from typing import Any
 
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry, Path
+import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.qos import qos_profile_sensor_data
@@ -67,7 +68,9 @@ from ..config import ConfigError, SharedConfig
 from ..loop.control_loop import ControlLoop, ControlLoopConfig, path_follower, perception_loop
 from ..loop.status import Status
 from ..obstacles import obstacles_from_config
+from ..peers import PeersConfig
 from ..perception.config import PerceptionConfig
+from ..perception.peer_predictions import PredictionConfig
 
 __all__ = ['ControllerNode']
 
@@ -93,7 +96,9 @@ class ControllerNode(ConfiguredNode):
         own['controller'] = (roster.load(entry.own_sections[-1]), '')
         super().__init__(entry.node, {'shared': (SharedConfig, ''),
                                       'loop': (ControlLoopConfig, ''),
-                                      'perception': (PerceptionConfig, ''), **own},
+                                      'perception': (PerceptionConfig, ''),
+                                      'peers': (PeersConfig, ''),
+                                      'prediction': (PredictionConfig, ''), **own},
                          **kwargs)
         shared = self.config('shared')
         try:
@@ -105,7 +110,9 @@ class ControllerNode(ConfiguredNode):
         loop = self.config('loop')
         self.loop = ControlLoop(controller, loop, shared.dt, RosLog(self),
                                 path_follower(loop, shared),
-                                perception_loop(self.config('perception'), shared))
+                                perception_loop(self.config('perception'), shared,
+                                                self.config('peers'), self.config('prediction'),
+                                                self.get_namespace()))
         self._detected_pub = None
         self._detected: tuple = ()
         self._detected_at = -float('inf')
@@ -113,6 +120,12 @@ class ControllerNode(ConfiguredNode):
             self.create_subscription(LaserScan, 'scan', self._on_scan, qos_profile_sensor_data)
             self._detected_pub = self.create_publisher(MarkerArray, 'obstacles/detected',
                                                        RELIABLE)
+        for peer in self.config('peers').peers:
+            peer = peer.strip('/')
+            self.create_subscription(Path, f'/{peer}/controller/predicted_path',
+                                     self._peer_plan(peer), RELIABLE)
+            self.create_subscription(Odometry, f'/{peer}/odometry/filtered',
+                                     self._peer_estimate(peer), RELIABLE)
         self._stamped = shared.cmd_vel_stamped
         self.create_subscription(Odometry, 'odometry/filtered', self._on_odometry, RELIABLE)
         self._cmd_type = TwistStamped if self._stamped else Twist
@@ -157,6 +170,27 @@ class ControllerNode(ConfiguredNode):
             self.loop.reject_estimate(str(err))
             return
         self.loop.on_estimate(pose, stamp_to_seconds(msg.header.stamp), self._now())
+
+    def _peer_plan(self, name: str):
+        """Return the callback that gives the loop peer ``name``'s plan (unreadable: counted)."""
+        def on_plan(msg: Path) -> None:
+            try:
+                poses, stamps = poses_from_path(msg)
+            except MessageError:
+                poses, stamps = np.zeros((0, 3)), np.zeros(0)  # refused and counted
+            self.loop.on_peer_plan(name, stamps, poses)
+        return on_plan
+
+    def _peer_estimate(self, name: str):
+        """Return the callback that gives the loop peer ``name``'s estimate."""
+        def on_estimate(msg: Odometry) -> None:
+            try:
+                pose, _ = pose_from_odometry(msg)
+            except MessageError:
+                pose = np.full(3, np.nan)  # refused and counted
+            self.loop.on_peer_estimate(name, stamp_to_seconds(msg.header.stamp), pose,
+                                       float(msg.twist.twist.linear.x))
+        return on_estimate
 
     def _on_plan(self, msg: Path) -> None:
         """Offer a planner's path to the loop (refused at once when it is too long)."""
@@ -215,7 +249,8 @@ class ControllerNode(ConfiguredNode):
         if ref is not None:
             self._ref_pub.publish(odometry_msg(stamp, ref[:3], v=ref[3], w=ref[4]))
         if self._predicted_pub is not None and len(tick.predicted):
-            self._predicted_pub.publish(path_msg(stamp, tick.predicted))
+            self._predicted_pub.publish(path_msg(stamp, tick.predicted,
+                                                 step=tick.info.predicted_dt))
         if tick.route_changed:
             self._publish_reference_path()
         if self._detected_pub is not None:
@@ -240,6 +275,8 @@ class ControllerNode(ConfiguredNode):
             self.loop.configure(config)
         elif key == 'perception':
             self.loop.configure_perception(config)
+        elif key in ('peers', 'prediction'):
+            self.loop.configure_peers(config)
         else:
             self.controller.update_config(config)
 

@@ -32,6 +32,7 @@ ODOM_FRAME = 'odom'
 BASE_FRAME = 'base_link'
 #: The laser's frame, at ``sensors.scan.mount`` in ``base_link``.
 LASER_FRAME = 'laser'
+_NS = 1_000_000_000
 
 
 class MessageError(ValueError):
@@ -281,14 +282,21 @@ def command_from_twist(msg: Twist | TwistStamped) -> np.ndarray:
     return u
 
 
-def path_msg(stamp: Time, poses: np.ndarray, frame_id: str = ODOM_FRAME) -> Path:
-    """Return a ``nav_msgs/Path`` of planar poses (N, 3)."""
+def path_msg(stamp: Time, poses: np.ndarray, frame_id: str = ODOM_FRAME,
+             step: float = 0.0) -> Path:
+    """Return a ``nav_msgs/Path`` of planar poses (N, 3), pose k stamped ``k step`` on."""
     msg = Path()
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
-    for x, y, th in np.asarray(poses, dtype=float).reshape(-1, 3):
+    start = stamp.sec * _NS + stamp.nanosec
+    for k, (x, y, th) in enumerate(np.asarray(poses, dtype=float).reshape(-1, 3)):
         ps = PoseStamped()
-        ps.header = msg.header
+        if step > 0.0:
+            ps.header.frame_id = frame_id
+            sec, nanosec = divmod(start + int(round(k * step * _NS)), _NS)
+            ps.header.stamp = Time(sec=sec, nanosec=nanosec)
+        else:
+            ps.header = msg.header
         ps.pose.position.x = float(x)
         ps.pose.position.y = float(y)
         ps.pose.orientation = yaw_to_quaternion(float(th))

@@ -16,7 +16,7 @@ def scenario(spec: OcpSpec, obstacle_x: float, t: float = 10.0):
     n = spec.horizon_steps
     r = Circle((0.0, 0.0), 2.0, 0.5)(t + spec.horizon_dt * np.arange(n + 1))
     x0 = np.array([r.x[0] + 0.05, r.y[0], r.theta[0] - 0.3])
-    slots = obstacle_slots([Obstacle(obstacle_x, 0.0, 0.3, 0.1)], spec.max_obstacles)
+    slots = obstacle_slots([Obstacle(obstacle_x, 0.0, 0.3, 0.1)], spec)
     p = np.concatenate([x0, np.stack([r.x, r.y, r.theta, r.v, r.w], 1).ravel(),
                         slots.ravel()])
     X = np.stack([r.x, r.y, np.unwrap(r.theta)], 1)

@@ -6,7 +6,7 @@ from hypothesis import strategies as st
 import numpy as np
 from p3at_nmpc.config import SharedConfig
 from p3at_nmpc.obstacles import (clearance, constraint_19, Obstacle, obstacles_from_config,
-                                 penetration)
+                                 on_path, penetration)
 import pytest
 
 
@@ -97,6 +97,9 @@ def test_constraint_19_is_the_same_function_for_casadi():
     {'x': 0.0, 'y': float('inf'), 'radius': 1.0},
     {'x': 0.0, 'y': 0.0, 'radius': 1.0, 'epsilon': -0.1},
     {'x': 0.0, 'y': 0.0, 'radius': 1.0, 'epsilon': float('nan')},
+    {'x': 0.0, 'y': 0.0, 'radius': 1.0, 'path': ((0.0, 0.0, 0.0),)},  # one row
+    {'x': 0.0, 'y': 0.0, 'radius': 1.0, 'path': ((0.0, 0.0, 0.0), (0.0, 1.0, 0.0))},
+    {'x': 0.0, 'y': 0.0, 'radius': 1.0, 'path': ((0.0, 0.0, 0.0), (1.0, float('nan'), 0.0))},
 ])
 def test_invalid_obstacles_are_rejected(kwargs):
     with pytest.raises(ValueError):
@@ -124,3 +127,20 @@ def test_clearance_over_time_takes_a_moving_obstacle_where_it_is_then():
     np.testing.assert_allclose(clearance(points, (walker,), np.array([0.0, 1.0, 2.0])),
                                [1.5, 0.5, -0.5])
     np.testing.assert_allclose(clearance(points, (walker,)), 1.5)  # no times: as listed
+
+
+def test_an_obstacle_on_a_path_is_where_the_path_puts_it_then():
+    # A robot's plan: east for 1 s at 1 m/s, then north; seen at its second 0.5.
+    robot = on_path([(0.0, 0.0, 0.0), (1.0, 1.0, 0.0), (2.0, 1.0, 1.0)], 0.8, now=0.5)
+    assert (robot.x, robot.y) == pytest.approx((0.5, 0.0))
+    assert (robot.vx, robot.vy) == pytest.approx((1.0, 0.0), abs=1e-6)
+    np.testing.assert_allclose(robot.centres(np.array([0.0, 0.5, 1.0, 2.5])),
+                               [[0.5, 0.0], [1.0, 0.0], [1.0, 0.5], [1.0, 2.0]])  # on, beyond
+    later = robot.moved(1.0)  # the same path, 1 s on
+    assert (later.x, later.y, later.vx, later.vy) == pytest.approx((1.0, 0.5, 0.0, 1.0),
+                                                                   abs=1e-6)
+    assert later.moving and robot.moving
+    # Clearance over time follows the path, not the velocity of now.
+    points = np.array([[1.0, 0.5], [1.0, 0.5]])
+    np.testing.assert_allclose(clearance(points, (robot,), np.array([0.0, 1.0])),
+                               [np.hypot(0.5, 0.5) - 0.8, -0.8])

@@ -5,8 +5,10 @@ import math
 import numpy as np
 from p3at_nmpc.loop.perception_loop import PerceptionLoop
 from p3at_nmpc.obstacles import Obstacle
+from p3at_nmpc.peers import PeersConfig
 from p3at_nmpc.perception.config import PerceptionConfig
 from p3at_nmpc.perception.laser import Scan
+from p3at_nmpc.perception.peer_predictions import PeerPredictions
 import pytest
 from support.ray_caster import ANGLE_MAX, cast, SCAN
 
@@ -47,6 +49,19 @@ def test_a_known_obstacle_seen_is_not_counted_twice():
     found = loop.obstacles(t)
     assert found[0] is known and len(found) == 2
     assert math.hypot(found[1].x - 2.0, found[1].y + 1.5) < 0.03
+
+
+def test_a_peer_robot_the_laser_sees_is_avoided_once_as_two_footprints():
+    peers = PeerPredictions('robot2', PeersConfig(peers=('robot1',)), robot_radius=0.4)
+    loop = PerceptionLoop(ON, known=[Obstacle(5.0, 0.0, 0.3)], peers=peers)
+    # robot1 stands 3 m ahead (its body a disc of 0.4 m); an obstacle stands 1.2 m from it.
+    t = fed(loop, [(3.0, 0.5, 0.4), (3.0, -0.7, 0.2)])
+    assert loop.on_peer_estimate('robot1', t, np.array([3.0, 0.5, 0.0]), 0.0)
+    known, robot, obstacle = loop.obstacles(t)
+    assert (robot.x, robot.y, robot.radius) == (3.0, 0.5, 0.8)  # from what it broadcast
+    assert math.hypot(obstacle.x - 3.0, obstacle.y + 0.7) < 0.03  # kept: not the robot
+    assert loop.values()['peers_avoided'] == 1
+    assert not PerceptionLoop(ON).on_peer_estimate('robot1', t, np.zeros(3), 0.0)  # no peers
 
 
 def test_the_nearest_within_the_limit_in_a_stable_order():
