@@ -189,12 +189,14 @@
 /**/nmpc_controller:
   ros__parameters:
     # The other robots of this world (as for the plant): avoided along their
-    # controller/predicted_path if ranked before this robot by namespace, where they stand if
-    # ranked after it; a plan older than plan_timeout [s] is stale (constant velocity from
-    # the peer's odometry/filtered instead). Every controller reads these three.
+    # controller/predicted_path, at 2 robot_radius, a plan older than plan_timeout [s] being
+    # stale (then constant velocity from the peer's odometry/filtered). The tie-break: a peer
+    # ranked before this robot by namespace is kept yield_margin [m] farther, so the later
+    # robot gives way. Every controller reads these four.
     world.peers: []
     world.peer_timeout: 1.0
     world.plan_timeout: 0.5
+    world.yield_margin: 0.3
     # No odometry yet, or none for this long: command zero velocity [s]. The trajectory
     # clock starts when the first valid odometry arrives, and stands still while the
     # controller holds the robot for a fault (stale odometry, infeasible avoidance, ...).

@@ -16,7 +16,8 @@ For example::
       - {namespace: robot1, controller: nmpc, set: {initial_pose: [2.3, 0.0, 1.77], seed: 1}}
       - {namespace: robot2, controller: dfl, set: {initial_pose: [-2.3, 0.0, -1.37]}}
 
-Every robot's plant lists the others in ``world.peers`` (one world) unless its ``set`` says
+Every robot's plant and controller list the others in ``world.peers`` (one world: the plants
+see and count one another, the controllers avoid one another) unless its ``set`` says
 otherwise.  Anything else in the file is refused with one line that names it.
 """
 
@@ -26,14 +27,16 @@ from dataclasses import dataclass
 import json
 from pathlib import Path
 import re
-from typing import Any
+from typing import Any, Sequence
 
 import yaml
 
 from . import roster
+from .params import route_overrides
 from ..config import ConfigError
 
-__all__ = ['FleetRobot', 'read_fleet_file', 'NAMESPACE']
+__all__ = ['FleetRobot', 'read_fleet_file', 'NAMESPACE', 'robot_nodes', 'fleet_overrides',
+           'Overrides', 'RECORDER']
 
 #: A robot's namespace: one ROS name token.
 NAMESPACE = re.compile(r'[A-Za-z_][A-Za-z0-9_]*')
@@ -98,3 +101,38 @@ def read_fleet_file(path: str | Path, estimator: str = 'mhe',
     if twice:
         raise ConfigError(f'--fleet {path}: namespaces {twice} are given more than once')
     return fleet
+
+
+def robot_nodes(robot: FleetRobot) -> list[str]:
+    """Return the node names of a robot: plant, estimator, controller."""
+    return ['p3at_plant', roster.chosen('estimator', robot.estimator).node,
+            roster.chosen('controller', robot.controller).node]
+
+
+#: ``overrides[RECORDER]`` the recorder's; ``overrides[namespace, node]`` a robot's node's.
+Overrides = dict[Any, dict[str, Any]]
+RECORDER = 'p3at_recorder'
+
+
+def fleet_overrides(robots: Sequence[FleetRobot], assignments: list[str]) -> Overrides:
+    """
+    Route ``--set`` (and ``--path``) to every robot's nodes, then each robot's own ``set``.
+
+    A ``NODE:NAME=VALUE`` for a node that a robot does not run skips that robot (another may
+    run it); one that no robot runs, or a NAME no node has, is refused.  In a fleet each
+    plant and each controller list the others in ``world.peers`` (one world, every robot
+    avoided) unless the robot's ``set`` says otherwise.
+    """
+    every = sorted({RECORDER, *(n for r in robots for n in robot_nodes(r))})
+    routed = {RECORDER: route_overrides(assignments, every)[RECORDER]}
+    for robot in robots:
+        nodes = robot_nodes(robot)
+        mine = [a for a in assignments
+                if ':' not in a.split('=')[0] or a.split(':')[0] in nodes]
+        general = route_overrides(mine, [RECORDER, *nodes])
+        peers = [r.namespace for r in robots if r is not robot]
+        own = [f'world.peers={json.dumps(peers)}'] if len(robots) > 1 else []
+        own = route_overrides(own + list(robot.overrides), nodes)
+        for node in nodes:
+            routed[robot.namespace, node] = {**general[node], **own[node]}
+    return routed

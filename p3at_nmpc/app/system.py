@@ -6,7 +6,10 @@ overrides); :func:`simulation` builds from those values exactly the objects the 
 -- the plant, the estimator and the controller named on the command line, each with its own
 node's parameters, and the loops round them -- into one
 :class:`~p3at_nmpc.loop.simulation.Simulation`, with the transport model of the
-``p3at_sim`` section.  ``p3at sim`` and ``p3at compare`` run it.
+``p3at_sim`` section.  ``p3at sim`` and ``p3at compare`` run it.  :func:`fleet_simulation`
+does the same for the robots of a fleet file in one world
+(:class:`~p3at_nmpc.loop.simulation.Fleet`), each robot's nodes with the parameters
+``p3at launch --fleet`` gives them (:func:`~.fleet_file.fleet_overrides`).
 """
 
 from __future__ import annotations
@@ -15,19 +18,22 @@ import os
 from typing import Any, Mapping, Sequence
 
 from . import roster
+from .fleet_file import fleet_overrides, FleetRobot, robot_nodes
 from .params import route_overrides
 from .params_file import load_parameters
 from .path_file import offer_path_file
 from ..config import from_values, SharedConfig
 from ..loop.control_loop import ControlLoopConfig, path_follower, perception_loop
 from ..loop.estimator_loop import EstimatorLoopConfig
-from ..loop.simulation import Simulation
+from ..loop.simulation import Fleet, Simulation
 from ..loop.transport import TransportConfig
+from ..peers import PeersConfig
 from ..perception.config import PerceptionConfig
 from ..perception.laser import LaserConfig
+from ..perception.peer_predictions import PredictionConfig
 from ..plant import PlantConfig
 
-__all__ = ['system_nodes', 'node_values', 'check_values', 'simulation']
+__all__ = ['system_nodes', 'node_values', 'check_values', 'simulation', 'fleet_simulation']
 
 PLANT = roster.entry('plant_node').node
 
@@ -58,11 +64,12 @@ def check_values(values: Mapping[str, Mapping[str, Any]]) -> None:
 
 
 def simulation(estimator: str, controller: str, values: Mapping[str, Mapping[str, Any]],
-               duration: float) -> Simulation:
+               duration: float, namespace: str = '') -> Simulation:
     """
     Build the in-process system from each node's parameter ``values`` (node name -> values).
 
-    Raises :class:`~p3at_nmpc.config.ConfigError` for a bad value, as the node would.
+    ``namespace`` is the robot's (it ranks the robot among its ``world.peers``).  Raises
+    :class:`~p3at_nmpc.config.ConfigError` for a bad value, as the node would.
     """
     est = roster.chosen('estimator', estimator).node
     ctl = roster.chosen('controller', controller).node
@@ -83,7 +90,32 @@ def simulation(estimator: str, controller: str, values: Mapping[str, Mapping[str
         follower=path_follower(loop_config, controller_shared),
         laser=from_values(LaserConfig, values[PLANT]),
         perception=perception_loop(from_values(PerceptionConfig, values[ctl]),
-                                   controller_shared))
+                                   controller_shared, from_values(PeersConfig, values[ctl]),
+                                   from_values(PredictionConfig, values[ctl]), namespace))
+    sim.plant.peers.config = from_values(PeersConfig, values[PLANT])
     if sim.loop.follower is not None and loop_config.path_file:
         offer_path_file(sim.loop, loop_config.path_file)
     return sim
+
+
+def fleet_simulation(robots: Sequence[FleetRobot], paths: Sequence[str | os.PathLike[str]],
+                     assignments: Sequence[str], duration: float) -> Fleet:
+    """
+    Build the robots of a fleet in one world, in-process, as ``p3at launch --fleet`` would.
+
+    ``assignments`` are the ``--set`` texts for every robot (``p3at_sim:NAME=VALUE`` for
+    the transport model, which all robots share); ConfigError for a bad one.
+    """
+    transport = [a for a in assignments if a.startswith(roster.SIMULATION + ':')]
+    routed = fleet_overrides(robots, [a for a in assignments if a not in transport])
+    simulated = route_overrides(transport, [roster.SIMULATION])[roster.SIMULATION]
+    sims = {}
+    for robot in robots:
+        namespace = '/' + robot.namespace
+        values = {node: load_parameters(paths, node, namespace, routed[robot.namespace, node])
+                  for node in robot_nodes(robot)}
+        values[roster.SIMULATION] = load_parameters(paths, roster.SIMULATION, namespace,
+                                                    simulated)
+        sims[robot.namespace] = simulation(robot.estimator, robot.controller, values,
+                                           duration, robot.namespace)
+    return Fleet(sims)

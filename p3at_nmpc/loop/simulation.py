@@ -23,6 +23,13 @@ samples by the same function that reads a bag.
 Without an estimator (``estimator=None``) the controller receives the true pose of every
 sample (while the sensors are on) over the same links, with a zero covariance: a controller
 studied on its own.
+
+Several robots share one world in :class:`Fleet`: their simulations run on one clock (one
+:class:`Events`), and each one's messages reach the others as the nodes' do over DDS
+(``world.peers``): its ground truth reaches their plants (their scans see it, their plants
+count the contacts), its estimate and its controller's plan (``controller/predicted_path``,
+poses stamped ``predicted_dt`` apart) reach their controllers, over the ``odometry`` link's
+delays.
 """
 
 from __future__ import annotations
@@ -47,7 +54,7 @@ from ..perception.laser import LaserConfig
 from ..plant import Plant, PlantConfig
 from ..trajectory import Trajectory
 
-__all__ = ['Simulation', 'Feedforward', 'SimResult']
+__all__ = ['Simulation', 'Feedforward', 'SimResult', 'Events', 'Fleet']
 
 #: Event priorities at equal times: plant first, then deliveries, then the controller.
 _PLANT, _DELIVERY, _CONTROL, _POLL = 0, 1, 2, 3
@@ -80,6 +87,25 @@ class Feedforward:
         ref = self.trajectory(t)
         reference = np.array([ref.x, ref.y, ref.theta, ref.v, ref.w], dtype=float)
         return reference[3:].copy(), ControlInfo(reference=reference)
+
+
+class Events:
+    """The simulated clock's events in time order (priority, then order of arrival)."""
+
+    def __init__(self) -> None:
+        """Start with none."""
+        self._queue: list = []
+        self._order = itertools.count()
+
+    def push(self, t: float, priority: int, action: Callable[[float], None]) -> None:
+        """Run ``action(t)`` at ``t``."""
+        heapq.heappush(self._queue, (t, priority, next(self._order), action))
+
+    def run(self) -> None:
+        """Run every event, those they push too, until none is left."""
+        while self._queue:
+            t, _, _, action = heapq.heappop(self._queue)
+            action(t)
 
 
 class Simulation:
@@ -115,7 +141,7 @@ class Simulation:
                                              estimator_config)
                                if estimator is not None else None)
         self.transport = transport
-        streams = np.random.SeedSequence(shared.seed).spawn(5)
+        streams = np.random.SeedSequence(shared.seed).spawn(6)
         rng = np.random.default_rng(streams[2])
         scan_rng = np.random.default_rng(streams[4])  # scans leave the other links' draws
         t = transport if transport.enabled else TransportConfig(
@@ -128,12 +154,18 @@ class Simulation:
             'cmd_plant': Link(t.cmd_vel_delay, t.cmd_vel_jitter, t.drop, rng),
             'cmd_estimator': Link(t.cmd_vel_delay, t.cmd_vel_jitter, t.drop, rng),
             'scan': Link(t.sensors_delay, t.sensors_jitter, t.drop, scan_rng),
+            # to the other robots of a Fleet; a stream of its own, so one robot alone
+            # draws what it drew before fleets existed
+            'peers': Link(t.odometry_delay, t.odometry_jitter, t.drop,
+                          np.random.default_rng(streams[5])),
         }
         phase = t.controller_phase if t.controller_phase >= 0.0 else rng.random()
         self.controller_phase = float(phase) * shared.dt
         self.log = RunLog()
-        self._queue: list = []
-        self._order = itertools.count()
+        self.events = Events()
+        #: This robot's namespace and the other robots of its world (set by :class:`Fleet`).
+        self.name = ''
+        self.peers: list[Simulation] = []
         self._sample_index = 0
         self._on_step: Callable[[int, 'Simulation'], None] | None = None
         self._open: float | None = None  # the time of the sample whose clearance is open
@@ -149,13 +181,24 @@ class Simulation:
         # Messages on their way at the end are still delivered (within one period).
         if t is not None and t <= self.duration + (self.shared.dt if priority == _DELIVERY
                                                    else 1e-9):
-            heapq.heappush(self._queue, (t, priority, next(self._order), action))
+            self.events.push(t, priority, action)
 
     def _send(self, link: str, sent: float, action: Callable[[float], None]) -> None:
         self._at(self._links[link].arrival(sent), _DELIVERY, action)
 
+    def _to_peers(self, sent: float, action: Callable[['Simulation'], None]) -> None:
+        """Deliver ``action(peer)`` to every other robot of the fleet over the peers' link."""
+        for peer in self.peers:
+            self._send('peers', sent, lambda now, peer=peer: action(peer))
+
     def run(self, on_step: Callable[[int, 'Simulation'], None] | None = None) -> SimResult:
         """Run to the end; ``on_step(k, sim)`` is called before each sample k (faults)."""
+        self.start(on_step)
+        self.events.run()
+        return self.finish()
+
+    def start(self, on_step: Callable[[int, 'Simulation'], None] | None = None) -> None:
+        """Put the run's ticks on :attr:`events` and take the first sample (see :meth:`run`)."""
         self._on_step = on_step
         h = 1.0 / self.plant.config.rate
         steps = int(math.floor(self.duration / h + 1e-9))
@@ -172,9 +215,9 @@ class Simulation:
             period = 0.5 * timeout
             for k in range(1, int(self.duration / period) + 1):
                 self._at(k * period, _POLL, self._poll)
-        while self._queue:
-            t, _, _, action = heapq.heappop(self._queue)
-            action(t)
+
+    def finish(self) -> SimResult:
+        """Return the run's samples once :attr:`events` ran out (see :meth:`run`)."""
         self._close_sample(self.plant_loop.least_since_sample)
         self.log.collisions = self.plant.collisions
         return self.log.samples(self.plant.obstacles)
@@ -200,6 +243,8 @@ class Simulation:
         self._open = t
         self.log.truth.add(t, sample.pose)
         self._sample_index += 1
+        pose, speed = sample.pose.copy(), float(sample.velocity[0])
+        self._to_peers(t, lambda peer: peer.plant_loop.on_peer(self.name, pose, speed, t))
         z = sample.measurement
         if z is None:  # the sensors are off: no estimate either
             return
@@ -228,6 +273,8 @@ class Simulation:
         for e in estimates:
             t = _seconds(e.stamp)
             self.log.estimates.add(t, (e.pose, e.covariance))
+            self._to_peers(now, lambda peer, pose=e.pose, stamp=t, v=e.v:
+                           peer.loop.on_peer_estimate(self.name, stamp, pose, v))
             self._send('odometry', now,
                        lambda arrived, pose=e.pose, stamp=t: self.loop.on_estimate(
                            pose, stamp, arrived))
@@ -250,6 +297,10 @@ class Simulation:
                 self.log.modes.add(t, info.mode)
         if tick.reference is not None:
             self.log.references.add(t, tick.reference)
+        plan = tick.predicted
+        if len(plan) and tick.info.predicted_dt > 0.0:
+            times = t + tick.info.predicted_dt * np.arange(len(plan))
+            self._to_peers(t, lambda peer: peer.loop.on_peer_plan(self.name, times, plan))
         self._send('cmd_plant', t, lambda now: self.plant_loop.on_command(u, now))
         if self.estimator_loop is not None:
             self._send('cmd_estimator', t,
@@ -268,3 +319,22 @@ def _ns(t: float) -> int:
 def _seconds(ns: int) -> float:
     """Return a stamp of :func:`_ns` as simulated seconds."""
     return (ns - int(EPOCH * NS)) / NS
+
+
+class Fleet:
+    """Robots in one world on one clock (module text): namespace -> its :class:`Simulation`."""
+
+    def __init__(self, robots: dict[str, Simulation]) -> None:
+        """Join ``robots`` (built for the same duration) into one world."""
+        self.robots = robots
+        self.events = Events()
+        for name, sim in robots.items():
+            sim.name, sim.events = name, self.events
+            sim.peers = [other for other in robots.values() if other is not sim]
+
+    def run(self) -> dict[str, SimResult]:
+        """Run every robot to the end; return each one's samples."""
+        for sim in self.robots.values():
+            sim.start()
+        self.events.run()
+        return {name: sim.finish() for name, sim in self.robots.items()}

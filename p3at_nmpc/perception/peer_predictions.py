@@ -8,24 +8,29 @@ broadcast.  :class:`PeerPredictions` keeps the newest of each per peer and turns
 into one obstacle of (19) of radius ``2 robot_radius`` (the two footprints: (19) keeps the
 robot's centre out of it), with the shared back-off ``eps``:
 
-- **A peer ranked before this robot** is avoided where it will be: along its plan, a
-  time-indexed path (:func:`~p3at_nmpc.obstacles.on_path`, the NMPC takes its centre at
-  every node and midpoint of its horizon), while the plan is fresh (its first pose not older
-  than ``world.plan_timeout``); with a missing or stale plan (a DFL controller has none, a
-  hybrid in its DFL mode neither), at constant velocity from its newest estimate.
-- **A peer ranked after this robot** is avoided where it is now: a standing disc at its
-  estimate carried to now at its speed.
+Every peer is avoided where it will be: along its plan, a time-indexed path
+(:func:`~p3at_nmpc.obstacles.on_path`; the NMPC takes its centre at every node and midpoint
+of its horizon), while the plan is fresh (its first pose not older than
+``world.plan_timeout``); with a missing or stale plan (a DFL controller has none, a hybrid in
+its DFL mode neither), at constant velocity from its newest estimate.
 
-The rank is the order of the namespaces (``robot1`` before ``robot2``; the robot's own
-namespace is compared as it is given).  This is the tie-break rule that symmetric encounters
-need (prioritised planning, Erdmann and Lozano-Perez 1987): the first-ranked robot's plan
-never depends on the predictions of a robot ranked after it, so at a crossing at equal speed
-it drives on while the other, which avoids where the first will be, gives way -- where two
-robots that each avoided the other's prediction would both slow down, then both go, and
-could stall one another.  Head-on, the ranked-before robot goes round the other where it
-stands, and the other round that plan; both keep right (the NMPC's side commitment passes an
-obstacle dead ahead on the right).  A DFL controller, which predicts nothing, avoids its
-peers through its detour and the safety check of every command like any obstacle: it yields.
+**The tie-break: the robot ranked later gives way.**  Robots are ranked by namespace
+(``robot1`` before ``robot2``).  A robot keeps ``2 robot_radius`` from the peers ranked after
+it, and ``2 robot_radius + world.yield_margin`` from those ranked before it.  Two robots that
+meet head-on or cross at equal speed therefore do not face the same problem: the later one
+keeps the wider berth, so the earlier one's constraint is slack whenever the later one keeps
+its own, and the earlier one drives on while the later one slows or turns aside.  Nothing is
+negotiated and nothing is shared but the plans, so the rule is deterministic, decentralised
+and symmetric in what it needs (each robot knows only its own rank).  Head-on, both also keep
+right (the NMPC's side commitment passes an obstacle dead ahead on the right).  A DFL
+controller, which predicts nothing, avoids its peers through its detour and the safety check
+of every command, like any moving obstacle: it yields.
+
+Two rules measured worse on three robots whose circles cross (``docs/design.md``):
+prioritised planning proper (a robot ranked after is only a standing disc to the one ranked
+before) let the earlier robot's plan graze the later one, which then had to flee that plan at
+full speed (2 m/s, 5 m off its circle); widening the earlier robot's berth instead made the
+leader give way to the follower.
 
 A peer not heard from (neither plan nor estimate) for ``world.peer_timeout`` is left out;
 an unreadable message (not finite, times not increasing) is refused and counted.  The robots
@@ -60,6 +65,10 @@ class PredictionConfig:
         0.5, "a peer's controller/predicted_path whose first pose is older than this is "
         'stale [s]: the peer is then predicted at constant velocity from its '
         'odometry/filtered', name='world.plan_timeout', lo=0.0, lo_open=True, hi=60.0)
+    yield_margin: float = param(
+        0.3, 'the tie-break: a peer ranked before this robot (by namespace) is kept this much '
+        'farther away than 2 robot_radius [m], so that of two robots that meet, the later one '
+        'gives way', name='world.yield_margin', lo=0.0, hi=10.0)
 
 
 @dataclass(frozen=True)
@@ -138,28 +147,23 @@ class PeerPredictions:
 
     def obstacles(self, now: float) -> tuple[Obstacle, ...]:
         """Return the peers to avoid at ``now``, in the order of ``world.peers``."""
-        radius = 2.0 * self.robot_radius
         out = []
         used = 0
         for name in self.names:
             plan, estimate = self._heard(name, now)
             if plan is None and estimate is None:
                 continue
-            before = self.ranked_before(name)
-            if before and plan is not None:
+            radius = 2.0 * self.robot_radius + (self.config.yield_margin
+                                                if self.ranked_before(name) else 0.0)
+            if plan is not None:
                 out.append(on_path(plan, radius, self.epsilon, now))
                 used += 1
                 continue
-            if estimate is None:  # a plan, no estimate: where the plan puts it now
-                x, y = on_path(plan, radius, self.epsilon, now).center
-                out.append(Obstacle(float(x), float(y), radius, self.epsilon))
-                continue
+            c, s = math.cos(estimate.theta), math.sin(estimate.theta)
             dt = now - estimate.t
-            x = estimate.x + estimate.v * math.cos(estimate.theta) * dt
-            y = estimate.y + estimate.v * math.sin(estimate.theta) * dt
-            vx, vy = ((estimate.v * math.cos(estimate.theta),
-                       estimate.v * math.sin(estimate.theta)) if before else (0.0, 0.0))
-            out.append(Obstacle(x, y, radius, self.epsilon, vx, vy))
+            out.append(Obstacle(estimate.x + estimate.v * c * dt,
+                                estimate.y + estimate.v * s * dt, radius, self.epsilon,
+                                estimate.v * c, estimate.v * s))
         self.avoided = len(out)
         self.plans_used = used
         return tuple(out)

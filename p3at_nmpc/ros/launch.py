@@ -36,7 +36,8 @@ from rclpy.signals import SignalHandlerOptions
 import yaml
 
 from ..app import roster
-from ..app.fleet_file import FleetRobot, read_fleet_file
+from ..app.fleet_file import (fleet_overrides, FleetRobot, Overrides, read_fleet_file, RECORDER,
+                              robot_nodes)
 from ..app.launcher import Interrupted, NodeGroup, NodeSpec, ros_environment, StopSignals
 from ..app.output import output_dir
 from ..app.params import (add_system_arguments, default_params_file, node_specs,
@@ -138,12 +139,6 @@ def _fqn(namespace: str, node: str) -> str:
     return f'/{namespace}/{node}' if namespace else f'/{node}'
 
 
-def _nodes(robot: FleetRobot) -> list[str]:
-    """Return the node names of a robot: plant, estimator, controller."""
-    return ['p3at_plant', roster.chosen('estimator', robot.estimator).node,
-            roster.chosen('controller', robot.controller).node]
-
-
 def _robots(args: argparse.Namespace) -> tuple[FleetRobot, ...]:
     """Return the robots to start: the fleet file's, or one (``--namespace``)."""
     if args.fleet is None:
@@ -161,39 +156,11 @@ def _specs(robots: Sequence[FleetRobot], params: Path, overrides: Overrides,
     single = robots[0].namespace if len(robots) == 1 else ''
     specs = [NodeSpec('recorder_node', [params], recorder, namespace=single)]
     for robot in robots:
-        for node in _nodes(robot):
+        for node in robot_nodes(robot):
             specs.append(NodeSpec(roster.by_node(node).executable, [params],
                                   overrides[robot.namespace, node],
                                   namespace=robot.namespace))
     return specs
-
-
-#: ``overrides[RECORDER]`` the recorder's; ``overrides[namespace, node]`` a robot's node's.
-Overrides = dict[Any, dict[str, Any]]
-RECORDER = 'p3at_recorder'
-
-
-def _route(robots: Sequence[FleetRobot], assignments: list[str]) -> Overrides:
-    """
-    Route ``--set`` (and ``--path``) to every robot's nodes, then each robot's own ``set``.
-
-    A ``NODE:NAME=VALUE`` for a node that a robot does not run skips that robot (another may
-    run it); one that no robot runs, or a NAME no node has, is refused.  In a fleet each
-    plant lists the others in ``world.peers`` unless its robot's ``set`` says otherwise.
-    """
-    every = sorted({RECORDER, *(n for r in robots for n in _nodes(r))})
-    routed = {RECORDER: route_overrides(assignments, every)[RECORDER]}
-    for robot in robots:
-        nodes = _nodes(robot)
-        mine = [a for a in assignments
-                if ':' not in a.split('=')[0] or a.split(':')[0] in nodes]
-        general = route_overrides(mine, [RECORDER, *nodes])
-        peers = [r.namespace for r in robots if r is not robot]
-        own = ([f'p3at_plant:world.peers={json.dumps(peers)}'] if len(robots) > 1 else [])
-        own = route_overrides(own + list(robot.overrides), nodes)
-        for node in nodes:
-            routed[robot.namespace, node] = {**general[node], **own[node]}
-    return routed
 
 
 def _check_parameters(params: Path, overrides: Overrides, robots: Sequence[FleetRobot]
@@ -202,7 +169,7 @@ def _check_parameters(params: Path, overrides: Overrides, robots: Sequence[Fleet
     single = robots[0].namespace if len(robots) == 1 else ''
     checks = [(RECORDER, single, overrides[RECORDER])]
     checks += [(node, r.namespace, overrides[r.namespace, node]) for r in robots
-               for node in _nodes(r)]
+               for node in robot_nodes(r)]
     for node, namespace, node_overrides in checks:
         values = load_parameters([params], node, namespace or '/', node_overrides)
         for name, spec in node_specs(node).items():
@@ -226,7 +193,7 @@ def _prepare(args: argparse.Namespace
     if bag_dir.exists() and not (bag_dir.is_dir() and not any(bag_dir.iterdir())):
         raise ConfigError(f'{bag_dir} exists and is not an empty directory; choose another '
                           '--out')
-    overrides = _route(robots, system_overrides(args))
+    overrides = fleet_overrides(robots, system_overrides(args))
     _check_parameters(params, overrides, robots)
 
     def plain(values: dict[str, Any]) -> dict[str, Any]:
@@ -234,7 +201,7 @@ def _prepare(args: argparse.Namespace
     (output_dir(out) / 'launch.yaml').write_text(yaml.safe_dump({
         'robots': [{'namespace': r.namespace, 'estimator': r.estimator,
                     'controller': r.controller,
-                    'overrides': {n: plain(overrides[r.namespace, n]) for n in _nodes(r)}}
+                    'overrides': {n: plain(overrides[r.namespace, n]) for n in robot_nodes(r)}}
                    for r in robots],
         'recorder': plain(overrides[RECORDER]), 'params': str(params),
         'duration': args.duration}))

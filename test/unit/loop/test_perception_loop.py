@@ -58,7 +58,8 @@ def test_a_peer_robot_the_laser_sees_is_avoided_once_as_two_footprints():
     t = fed(loop, [(3.0, 0.5, 0.4), (3.0, -0.7, 0.2)])
     assert loop.on_peer_estimate('robot1', t, np.array([3.0, 0.5, 0.0]), 0.0)
     known, robot, obstacle = loop.obstacles(t)
-    assert (robot.x, robot.y, robot.radius) == (3.0, 0.5, 0.8)  # from what it broadcast
+    assert (robot.x, robot.y) == (3.0, 0.5)  # from what it broadcast ...
+    assert robot.radius == pytest.approx(1.1)  # two footprints, and robot2 gives way
     assert math.hypot(obstacle.x - 3.0, obstacle.y + 0.7) < 0.03  # kept: not the robot
     assert loop.values()['peers_avoided'] == 1
     assert not PerceptionLoop(ON).on_peer_estimate('robot1', t, np.zeros(3), 0.0)  # no peers

@@ -20,16 +20,24 @@ def _plan(t0: float, start: tuple[float, float], velocity: tuple[float, float]):
     return times, poses
 
 
-def test_a_robot_ranked_before_is_avoided_along_its_plan_as_two_footprints():
+def test_a_robot_is_avoided_along_its_plan_the_later_one_keeping_the_wider_berth():
     robot2 = _predictions('/robot2')
     assert robot2.names == ('robot1', 'robot3')  # its own namespace left out
     robot2.on_plan('robot1', *_plan(10.0, (0.0, 0.0), (0.5, 0.0)))
-    (peer,) = robot2.obstacles(10.2)
-    assert peer.radius == pytest.approx(0.8) and peer.epsilon == pytest.approx(0.1)
-    assert (peer.x, peer.y) == pytest.approx((0.1, 0.0))
-    np.testing.assert_allclose(peer.centres(np.array([2.0])), [[1.1, 0.0]])
-    assert robot2.values() == {'peers_avoided': 1, 'peer_plans_used': 1,
+    robot2.on_plan('robot3', *_plan(10.0, (0.0, 3.0), (0.0, -0.5)))
+    first, third = robot2.obstacles(10.2)
+    # Two footprints, and robot2, ranked after robot1, gives way to it: 0.3 m more.
+    assert first.radius == pytest.approx(1.1) and third.radius == pytest.approx(0.8)
+    assert first.epsilon == pytest.approx(0.1)
+    assert (first.x, first.y) == pytest.approx((0.1, 0.0))
+    np.testing.assert_allclose(first.centres(np.array([2.0])), [[1.1, 0.0]])
+    np.testing.assert_allclose(third.centres(np.array([2.0])), [[0.0, 1.9]])
+    assert robot2.values() == {'peers_avoided': 2, 'peer_plans_used': 2,
                                'peer_messages_rejected': 0}
+    robot1 = _predictions('robot1')  # and robot1 keeps only the two footprints from robot2
+    robot1.on_plan('robot2', *_plan(10.0, (3.0, 0.0), (-0.5, 0.0)))
+    (second,) = robot1.obstacles(10.2)
+    assert second.radius == pytest.approx(0.8) and robot1.ranked_before('robot0')
 
 
 def test_a_stale_plan_gives_way_to_constant_velocity_from_the_estimate():
@@ -37,21 +45,11 @@ def test_a_stale_plan_gives_way_to_constant_velocity_from_the_estimate():
     robot2.on_plan('robot1', *_plan(10.0, (0.0, 0.0), (0.5, 0.0)))
     robot2.on_estimate('robot1', 10.5, (1.0, 1.0, np.pi / 2), 0.3)
     (peer,) = robot2.obstacles(10.7)  # the plan is 0.7 s old: stale
-    assert not peer.path
+    assert not peer.path and peer.radius == pytest.approx(1.1)
     assert (peer.x, peer.y) == pytest.approx((1.0, 1.06))
     assert (peer.vx, peer.vy) == pytest.approx((0.0, 0.3), abs=1e-12)
     assert robot2.plans_used == 0
     assert robot2.obstacles(12.0) == ()  # nothing heard for more than peer_timeout
-
-
-def test_a_robot_ranked_after_is_avoided_where_it_is_not_where_it_will_be():
-    robot1 = _predictions('robot1')
-    robot1.on_plan('robot2', *_plan(10.0, (3.0, 0.0), (-0.5, 0.0)))
-    robot1.on_estimate('robot2', 10.0, (3.0, 0.0, np.pi), 0.5)
-    (peer,) = robot1.obstacles(10.2)
-    assert not peer.moving  # a standing disc ...
-    assert (peer.x, peer.y) == pytest.approx((2.9, 0.0))  # ... where it is now
-    assert robot1.ranked_before('robot0') and not robot1.ranked_before('robot2')
 
 
 @pytest.mark.parametrize('times, poses', [

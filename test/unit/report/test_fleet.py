@@ -5,7 +5,8 @@ import math
 import numpy as np
 from p3at_nmpc.evaluation.metrics import World
 from p3at_nmpc.report.bag_run import BagRun
-from p3at_nmpc.report.fleet import closest_approach
+from p3at_nmpc.report.fleet import closest_approach, distance_covered
+import pytest
 from support.run_bags import synthetic_run
 
 
@@ -29,3 +30,22 @@ def test_runs_that_never_overlap_have_no_closest_approach():
     a, b = synthetic_run(n=20), synthetic_run(n=20)
     distance, when = closest_approach(_bag_run(a, 0.0), _bag_run(b, 100.0))
     assert distance == math.inf and math.isnan(when)
+
+
+def test_distance_covered_is_the_driven_length_over_the_reference_length():
+    run = synthetic_run(n=100)
+    t = run.t
+    run.x_true[:, :2] = np.column_stack([0.4 * t, 0.0 * t])  # drives 80 % ...
+    run.reference[:, 0] = 0.5 * t  # ... of the distance its reference runs
+    run.reference[:, 1] = 0.0
+    assert distance_covered(run) == pytest.approx(0.8)
+    run.reference[:, :2] = 0.0
+    assert math.isnan(distance_covered(run))  # a reference that did not move
+
+
+def test_a_reference_set_afresh_is_not_distance_to_drive():
+    run = synthetic_run(n=100)
+    run.x_true[:, :2] = np.column_stack([0.5 * run.t, 0.0 * run.t])
+    run.reference[:, :2] = run.x_true[:, :2]
+    run.reference[50:, 0] -= 2.0  # set back 2 m half way: 98 of its 99 steps count
+    assert distance_covered(run) == pytest.approx(99 / 98)
