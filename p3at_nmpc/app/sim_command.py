@@ -6,9 +6,9 @@ import argparse
 from pathlib import Path
 import sys
 
+from .fleet_file import read_fleet_file
 from .output import output_dir
 from .params import add_system_arguments, default_params_file, system_overrides
-from .fleet_file import read_fleet_file
 from .system import fleet_simulation, node_values, simulation
 from ..config import ConfigError
 from ..evaluation.metrics import format_value, World

@@ -69,7 +69,6 @@ def distance_covered(run: SimResult, jump: float = JUMP) -> float:
     return float(steps(run.x_true[:, :2]).sum()) / reference if reference > 0.0 else math.nan
 
 
-
 def _robot_row(recorded: BagRun) -> dict[str, Any]:
     metrics = compute_metrics(recorded.run, recorded.world)
     plant = [v for v in recorded.reported.values() if 'collisions' in v]

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 from datetime import datetime, timezone
-import json
 from pathlib import Path
 import sys
 import time
@@ -40,8 +39,7 @@ from ..app.fleet_file import (fleet_overrides, FleetRobot, Overrides, read_fleet
                               robot_nodes)
 from ..app.launcher import Interrupted, NodeGroup, NodeSpec, ros_environment, StopSignals
 from ..app.output import output_dir
-from ..app.params import (add_system_arguments, default_params_file, node_specs,
-                          route_overrides, system_overrides)
+from ..app.params import add_system_arguments, default_params_file, node_specs, system_overrides
 from ..app.params_file import load_parameters
 from ..config import ConfigError, validate_value
 

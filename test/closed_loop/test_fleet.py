@@ -54,7 +54,7 @@ def _shipped(name: str, controllers: tuple[str, ...] | None = None) -> tuple[Fle
 
 
 def _blind(robots: tuple[FleetRobot, ...]) -> tuple[FleetRobot, ...]:
-    """The same robots with controllers that know no peers (the plants still share a world)."""
+    """Return the same robots with controllers blind to their peers (the plants share a world)."""
     names = [r.namespace for r in robots]
     return tuple(FleetRobot(r.namespace, r.estimator, r.controller, r.overrides + (
         'world.peers=[]', f'p3at_plant:world.peers={[n for n in names if n != r.namespace]}'))
@@ -67,8 +67,8 @@ def _run(robots: tuple[FleetRobot, ...], duration: float):
     least = {}
     for a, b in combinations(results, 2):
         n = min(len(results[a].t), len(results[b].t))
-        least[a, b] = float(np.min(np.hypot(*(results[a].x_true[:n, :2]
-                                               - results[b].x_true[:n, :2]).T)))
+        gap = results[a].x_true[:n, :2] - results[b].x_true[:n, :2]
+        least[a, b] = float(np.min(np.hypot(gap[:, 0], gap[:, 1])))
     return fleet, results, least
 
 

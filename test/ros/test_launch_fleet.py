@@ -53,6 +53,8 @@ def test_a_fleet_runs_in_one_world_with_one_bag_and_every_report(tmp_path):
     assert (robots['robot1']['estimator'], robots['robot2']['estimator']) == ('ekf', 'mhe')
     assert robots['robot1']['overrides']['p3at_plant']['world.peers'] == ['robot2']
     assert robots['robot2']['overrides']['p3at_plant']['world.peers'] == ['robot1']
+    assert robots['robot1']['overrides']['nmpc_controller']['world.peers'] == ['robot2']
+    assert robots['robot2']['overrides']['dfl_controller']['world.peers'] == ['robot1']
     assert robots['robot2']['overrides']['dfl_controller']['trajectory.center'] == [6.5, 0.0]
     metadata = yaml.safe_load((out / 'bag' / 'metadata.yaml').read_text())
     topics = {t['topic_metadata']['name']: t['message_count']

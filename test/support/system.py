@@ -415,8 +415,7 @@ def check_ran_and_stopped(system: System, codes: dict[str, int]) -> None:
 def run_system(tmp_path: Path, robots: list[Robot], seconds: float,
                dt: float = 0.1) -> tuple[System, float]:
     """
-    Run ``robots`` until each has driven ``seconds`` once every node reports, stop them in order,
-    check each one.
+    Run ``robots`` until each has driven ``seconds``, stop them in order, check each one.
 
     Return the stopped system (its bag, its witness) and the seconds it took to come up.
     """
