@@ -96,3 +96,30 @@ def test_a_bad_path_file_is_one_error_line_and_status_2(tmp_path, capsys):
         assert captured.out == '' and captured.err.count('\n') == 1
         assert captured.err.startswith('error: ') and words in captured.err, captured.err
     assert not (tmp_path / 'never').exists()
+
+
+def test_a_fleet_runs_in_one_world_and_writes_every_report(tmp_path, capsys):
+    out = tmp_path / 'fleet'
+    fleet = Path(__file__).resolve().parents[3] / 'config' / 'fleet_head_on.yaml'
+    args = _parse(['--fleet', str(fleet), '--estimator', 'ekf', '--controller', 'dfl',
+                   '--duration', '3', '--out', str(out)])
+    assert sim_command.run(args) == 0
+    printed = capsys.readouterr().out
+    assert printed.startswith(f'p3at sim: 2 robots in one world, 3 s, reports in {out}')
+    assert '| robot1 - robot2 |' in printed
+    summary = json.loads((out / 'fleet.json').read_text())
+    assert sorted(summary['robots']) == ['robot1', 'robot2']
+    (pair,) = summary['pairs']
+    assert 2.7 < pair['min_distance_m'] < 3.5  # 6 m apart, closing at 2 x 0.5 m/s for 3 s
+    for ns in ('robot1', 'robot2'):
+        assert json.loads((out / ns / 'metrics.json').read_text())['samples'] >= 25
+    assert (out / 'fleet.png').is_file()
+
+
+def test_a_bad_fleet_file_is_one_error_line_and_status_2(tmp_path, capsys):
+    fleet = tmp_path / 'fleet.yaml'
+    fleet.write_text('robots: [{namespace: 1robot}]\n')
+    assert sim_command.run(_parse(['--fleet', str(fleet), '--out', str(tmp_path / 'no')])) == 2
+    captured = capsys.readouterr()
+    assert captured.err.startswith('error: ') and '1robot' in captured.err
+    assert not (tmp_path / 'no').exists()
