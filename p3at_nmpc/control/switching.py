@@ -80,11 +80,13 @@ class ObstacleGap:
         self._taus = np.concatenate([self.taus, self.taus])[:, None]  # reference, robot
 
     def set_obstacles(self, obstacles: Sequence[Obstacle]) -> None:
-        """Take the obstacles (each where it is now, with its velocity)."""
+        """Take the obstacles (each where it is now, with its velocity or its path)."""
+        self._obstacles = tuple(obstacles)
         self._centres = np.array([[o.x, o.y] for o in obstacles]).reshape(-1, 2)
         self._velocities = np.array([[o.vx, o.vy] for o in obstacles]).reshape(-1, 2)
         self._radii = np.array([o.inflated_radius for o in obstacles])
         self._moving = bool(np.any(self._velocities != 0.0))
+        self._paths = any(o.path for o in obstacles)  # another robot's plan
 
     def __call__(self, trajectory: Trajectory, pose: np.ndarray, t: float) -> float:
         """
@@ -98,7 +100,10 @@ class ObstacleGap:
         x = np.concatenate([xr, xr + (float(pose[0]) - float(xr[0]))])[:, None]
         y = np.concatenate([yr, yr + (float(pose[1]) - float(yr[0]))])[:, None]
         cx, cy = self._centres[:, 0], self._centres[:, 1]
-        if self._moving:  # (2 K, obstacles): each where it will be
+        if self._paths:  # (2 K, obstacles): each where its path or velocity takes it
+            centres = np.stack([o.centres(self._taus[:, 0]) for o in self._obstacles], axis=1)
+            cx, cy = centres[..., 0], centres[..., 1]
+        elif self._moving:  # (2 K, obstacles): each where it will be
             cx = cx + self._taus * self._velocities[:, 0]
             cy = cy + self._taus * self._velocities[:, 1]
         return float((np.hypot(x - cx, y - cy) - self._radii).min())

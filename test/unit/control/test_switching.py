@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 from p3at_nmpc.control.switching import DFL, ModeSwitch, NMPC, ObstacleGap, Thresholds
-from p3at_nmpc.obstacles import Obstacle
+from p3at_nmpc.obstacles import Obstacle, on_path
 from p3at_nmpc.trajectory import Circle
 
 CIRCLE = Circle((0.0, 0.0), 2.0, 0.5)  # at (2, 0) at t = 0, 0.25 rad/s anticlockwise
@@ -50,6 +50,10 @@ def test_a_moving_obstacle_is_taken_where_it_will_be():
     coming = Obstacle(x, y, 0.3, 0.1, vx=-0.75)  # where the reference is, when it is there
     assert _gap((standing,)) > 1.0
     assert _gap((coming,)) < 0.0
+    # Another robot's plan that stands still for 1 s, then comes there when the reference does.
+    late = on_path([(0.0, x, y), (1.0, x, y), (2.0, x - 1.5, y)], 0.3, 0.1)
+    assert _gap((late,)) < 0.0
+    assert late.vx == 0.0  # its velocity now would have missed it
 
 
 def test_engaging_is_immediate_releasing_needs_the_band_and_the_dwell():
