@@ -26,7 +26,7 @@ right (the NMPC's side commitment passes an obstacle dead ahead on the right).  
 controller, which predicts nothing, avoids its peers through its detour and the safety check
 of every command, like any moving obstacle: it yields.
 
-Two rules measured worse on three robots whose circles cross (``docs/design.md``):
+Two rules measured worse on three robots whose circles cross (``docs/performance.md``):
 prioritised planning proper (a robot ranked after is only a standing disc to the one ranked
 before) let the earlier robot's plan graze the later one, which then had to flee that plan at
 full speed (2 m/s, 5 m off its circle); widening the earlier robot's berth instead made the
