@@ -20,6 +20,12 @@ controller while it publishes).  A source **has a say** while its last command i
 A source without a say gives way to the next; no source with a say: the watchdog has stopped
 the robot (``watchdog_stops`` counts each time it happens while driving).
 
+A **stale** command -- stamped (TwistStamped) longer than ``cmd_vel_timeout`` before it
+arrives: held in a queue, retransmitted after a lossy stretch of a wireless link, delivered
+when an outage ends -- is refused as if it had not come (counted in ``cmd_vel_stale``): the
+controller that sent it has long since sent others, and the robot is not to catch up on
+them.  An unstamped Twist, or a zero stamp (unknown time), is taken as it comes.
+
 The **e-stop** overrides all of it: engaged (``e_stop: true``) it holds the robot until an
 ``e_stop: false`` releases it, whoever sent either and whether or not the sender is still
 there (latched).
@@ -179,6 +185,7 @@ class CommandMux:
         self.e_stops = 0
         self.commands_rejected = 0
         self.commands_refused = 0
+        self.commands_stale = 0
         self.watchdog_stops = 0
         self._driving: int | None = None
         self._stopped = True  # no command yet, or the watchdog stopped the robot
@@ -186,19 +193,26 @@ class CommandMux:
     # --- inputs --------------------------------------------------------------------------
 
     def on_command(self, index: int, u: np.ndarray | None, now: float, reason: str = '',
-                   sequence: int | None = None) -> None:
+                   sequence: int | None = None, stamp: float | None = None) -> bool:
         """
-        Take a message of source ``index`` arriving at ``now`` [s].
+        Take a message of source ``index`` arriving at ``now`` [s]; False if it is stale.
 
         ``u`` None is one that could not be read (``reason`` says why): counted, and the
         source's command becomes zero.  ``sequence`` is the message's DDS publication
-        sequence number (None where there is none: the in-process simulation).
+        sequence number (None where there is none: the in-process simulation).  ``stamp``
+        is its header stamp [s] (None: unstamped); a stale one is refused (module text).
         """
         source = self.sources[index]
         if source.meter(now, sequence, self.config.max_rate):
             self.log.warning(f'{source.topic} flooded: {source.rate:,.0f} messages/s '
                              f'(command.max_rate {self.config.max_rate:g} Hz): refusing it',
                              every=5.0)
+        if stamp is not None and now - stamp > self.timeout:
+            self.commands_stale += 1
+            self.log.warning(f'refused a {source.topic} stamped {now - stamp:.2f} s ago '
+                             f'(cmd_vel_timeout {self.timeout:g} s; {self.commands_stale} so '
+                             'far): it is stale', every=1.0)
+            return False
         source.heard = float(now)
         if self.e_stop_engaged or source.contested() or source.flooded(now):
             self.commands_refused += 1
@@ -207,9 +221,10 @@ class CommandMux:
             source.command = np.zeros(2)
             self.log.warning(f'rejected {source.topic} ({self.commands_rejected} so far): '
                              f'{reason}; stopping', every=1.0)
-            return
+            return True
         source.command = np.asarray(u, dtype=float)
         source.received = float(now)
+        return True
 
     def set_publishers(self, index: int, names: Sequence[str], writers: int | None = None,
                        unmatched: Sequence[str] = ()) -> None:
@@ -331,7 +346,7 @@ class CommandMux:
         values: dict[str, object] = {
             'command_source': self.sources[driving].topic if driving is not None else 'none',
             'e_stop': self.e_stop_engaged, 'e_stops': self.e_stops,
-            'commands_refused': self.commands_refused}
+            'commands_refused': self.commands_refused, 'cmd_vel_stale': self.commands_stale}
         for source in self.sources:
             values[f'{source.topic}.publishers'] = source.writers
             values[f'{source.topic}.rate_hz'] = round(source.rate, 1)

@@ -155,11 +155,13 @@ class EstimatorLoop:
         ``stamp`` is its header stamp (TwistStamped; None or 0: use ``now``); ``u`` None
         stands for a command that could not be read: it counts, and as a stop.  The command
         recorded is the one the robot obeys (:class:`~.command_mux.CommandMux`, as the plant
-        decides), clipped to (15) as the plant clips it.
+        decides), clipped to (15) as the plant clips it; a stale one (stamped longer ago than
+        ``cmd_vel_timeout``) the robot refuses, and so does the estimator.
         """
         self._now = now
-        self.mux.on_command(source, u, now / NS, 'could not be read', sequence)
-        self._record(stamp or now)
+        if self.mux.on_command(source, u, now / NS, 'could not be read', sequence,
+                               stamp / NS if stamp else None):
+            self._record(stamp or now)
 
     def commands_changed(self, now: int) -> None:
         """Record the command in effect at ``now`` [ns] once its sources changed."""

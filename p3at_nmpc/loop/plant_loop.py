@@ -24,7 +24,8 @@ The simulated P3-AT's loop: commands in, the true state integrated, samples out.
   while ``sensors.scan.enabled`` or ``sensors.enabled`` is false, or without ``laser``.
 
 Watchdog: no valid command for ``cmd_vel_timeout`` seconds stops the robot (logged and
-counted in ``watchdog_stops``).  A command that could not be read (NaN, Inf) is counted in
+counted in ``watchdog_stops``); a command stamped longer ago than that is refused as stale
+(``cmd_vel_stale``).  A command that could not be read (NaN, Inf) is counted in
 ``cmd_vel_rejected`` and treated as a stop.  The status is WARN while the ticks come at less
 than :data:`RATE_MARGIN` of ``rate``.
 """
@@ -97,14 +98,16 @@ class PlantLoop:
         return self.mux.watchdog_stops
 
     def on_command(self, u: np.ndarray | None, now: float, reason: str = '', source: int = 0,
-                   sequence: int | None = None) -> None:
+                   sequence: int | None = None, stamp: float | None = None) -> None:
         """
         Take a command of ``source`` (an index of ``command.sources``) at ``now`` [s].
 
         None (with ``reason``) is one that could not be read; ``sequence`` is its DDS
-        publication sequence number, if known (see :meth:`CommandMux.on_command`).
+        publication sequence number, if known, ``stamp`` its header stamp [s], if any: one
+        older than ``cmd_vel_timeout`` is refused as stale (see :meth:`CommandMux.on_command`).
         """
-        self.mux.on_command(source, u, now, reason, sequence)
+        self.mux.timeout = self.plant.config.cmd_vel_timeout
+        self.mux.on_command(source, u, now, reason, sequence, stamp)
 
     def held_command(self, now: float) -> np.ndarray:
         """Return the command in effect at ``now`` (zero once the watchdog has expired)."""

@@ -122,11 +122,13 @@ class PlantNode(ConfiguredNode):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _on_command(self, index: int, msg: Twist | TwistStamped, sequence: int | None) -> None:
+        stamp = (stamp_to_seconds(msg.header.stamp) or None
+                 if isinstance(msg, TwistStamped) else None)
         try:
             self.loop.on_command(command_from_twist(msg), self._seconds(), source=index,
-                                 sequence=sequence)
+                                 sequence=sequence, stamp=stamp)
         except MessageError as err:
-            self.loop.on_command(None, self._seconds(), str(err), index, sequence)
+            self.loop.on_command(None, self._seconds(), str(err), index, sequence, stamp)
 
     def _peer_callback(self, name: str):
         def on_peer(msg: Odometry) -> None:

@@ -123,24 +123,35 @@ class PlantStep:
 def plant_counters(node: PlantNode) -> dict[str, int]:
     """Return the plant's counters."""
     return {'cmd_vel_rejected': node.loop.cmd_vel_rejected,
+            'cmd_vel_stale': node.loop.mux.commands_stale,
             'watchdog_stops': node.loop.watchdog_stops, 'collisions': node.plant.collisions}
 
 
 @pytest.mark.parametrize('budget', BUDGETS)
 def test_plant_cmd_vel(budget, plant):
-    """A bad cmd_vel is rejected and counted; the plant holds a finite, bounded command."""
+    """A bad cmd_vel is rejected, a stale one refused, each counted; the command stays sane."""
     h = plant
 
     def one(node: PlantNode, msg: Twist | TwistStamped) -> None:
         before = plant_counters(node)
+        held = node.loop.mux.command_of(0).copy()
         h.deliver('p3at_plant.cmd_vel', lambda m: node._on_command(0, m, None), msg)
         twist = msg.twist if isinstance(msg, TwistStamped) else msg
-        bad = not (math.isfinite(twist.linear.x) and math.isfinite(twist.angular.z))
+        stamp = (msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+                 if isinstance(msg, TwistStamped) else 0)
+        stale = stamp != 0 and h.now - stamp > node.config('plant').cmd_vel_timeout * NS
+        bad = not stale and not (math.isfinite(twist.linear.x) and math.isfinite(twist.angular.z))
         INPUTS['p3at_plant.cmd_vel (rejected)'] += bad
+        INPUTS['p3at_plant.cmd_vel (stale)'] += stale
         h.check(node.loop.cmd_vel_rejected == before['cmd_vel_rejected'] + bad,
                 lambda: (f'cmd_vel_rejected {before["cmd_vel_rejected"]} -> '
                          f'{node.loop.cmd_vel_rejected} for a {"bad" if bad else "good"} command'))
-        expected = [0.0, 0.0] if bad else [twist.linear.x, twist.angular.z]
+        h.check(node.loop.mux.commands_stale == before['cmd_vel_stale'] + stale,
+                lambda: (f'cmd_vel_stale {before["cmd_vel_stale"]} -> '
+                         f'{node.loop.mux.commands_stale} for a command stamped {stamp} ns '
+                         f'at {h.now} ns'))
+        expected = (held if stale else [0.0, 0.0] if bad
+                    else [twist.linear.x, twist.angular.z])
         h.check(np.array_equal(node.loop.mux.command_of(0), expected),
                 lambda: f'held command {node.loop.mux.command_of(0)}, expected {expected}')
         h.advance(0.01)

@@ -38,6 +38,19 @@ def test_one_source_drives_and_its_silence_stops_the_robot_once():
     assert m.watchdog_stops == 1 and m.stopped
 
 
+def test_a_command_stamped_longer_ago_than_the_timeout_is_refused_as_if_it_never_came():
+    m = mux('teleop/cmd_vel', 'cmd_vel')
+    feed(m, 1, GO, 0.0, 1.0)
+    # After an outage, the joystick's queued command arrives 0.6 s late: refused, and the
+    # controller keeps the robot (a stale message gives its source no say).
+    assert not m.on_command(0, TELEOP, 1.0, stamp=1.0 - TIMEOUT - 0.1)
+    assert m.select(1.0).source == 1 and m.commands_stale == 1
+    assert m.on_command(0, TELEOP, 1.05, stamp=1.05 - TIMEOUT + 0.01)  # late, not stale
+    assert m.select(1.05).source == 0
+    assert m.assess(1.05)[2]['cmd_vel_stale'] == 1
+    assert m.on_command(1, GO, 1.1, stamp=None)  # unstamped: taken as it comes
+
+
 def test_a_higher_priority_source_overrides_while_it_speaks():
     m = mux('teleop/cmd_vel', 'cmd_vel')
     feed(m, 1, GO, 0.0, 3.0)

@@ -71,6 +71,17 @@ def test_a_command_that_cannot_be_read_counts_as_a_stop():
     assert lp.status().values['messages_rejected'] == 1
 
 
+def test_a_stale_command_is_not_predicted_with_as_the_robot_refuses_it():
+    lp, _ = loop()
+    lp.on_command(np.array([0.5, 0.0]), START, START)
+    late = START + NS  # the robot stopped at START + 0.5 s: its watchdog
+    lp.on_command(np.array([0.4, 0.0]), START + NS // 5, late)  # stamped 0.8 s before
+    # What the robot did at 0.3 s is not rewritten, and it stands still now.
+    np.testing.assert_array_equal(lp.commands.at(START / NS + 0.3), [0.5, 0.0])
+    np.testing.assert_array_equal(lp.mux.select(late / NS + 0.05).u, [0.0, 0.0])
+    assert lp.mux.commands_stale == 1
+
+
 @pytest.mark.parametrize('stamp, reason', [(0, 'not set'), (START + 5 * NS, 'ahead')])
 def test_a_sample_with_an_unset_or_far_future_stamp_is_refused(stamp, reason):
     lp, log = loop()
