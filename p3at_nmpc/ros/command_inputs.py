@@ -5,7 +5,8 @@ The plant obeys the command in effect, and an estimator predicts with it; both t
 :class:`~p3at_nmpc.loop.command_mux.CommandMux` fed by :class:`CommandInputs`:
 
 - one subscription per ``command.sources`` topic (Twist, or TwistStamped with
-  ``cmd_vel_stamped``; reliable, depth 1: a burst replaces, never queues), in a
+  ``cmd_vel_stamped``; :data:`~.qos.COMMAND_READER`: best effort, depth 1, a lifespan --
+  a burst replaces, never queues, and nothing is held back or delivered late), in a
   :class:`~.graph.RateLimitedGroup` (at most ``command.max_rate`` callbacks per second,
   whatever the input rate), each message passed on with its DDS publication sequence number;
 - ``e_stop`` (``std_msgs/Bool``, from latched and volatile publishers alike);
@@ -27,7 +28,7 @@ from rclpy.subscription import Subscription
 from std_msgs.msg import Bool
 
 from .graph import GRAPH_PERIOD, publishers, RateLimitedGroup
-from .qos import LATEST, subscribe_any_durability
+from .qos import COMMAND_READER, subscribe_any_durability
 from ..loop.command_mux import CommandMux
 
 __all__ = ['CommandInputs', 'Deliver']
@@ -67,7 +68,8 @@ class CommandInputs:
     def _subscribe(self, index: int) -> None:
         source = self._inputs[index]
         source.subscription = self.node.create_subscription(
-            self.msg_type, source.topic, functools.partial(self._on_message, index), LATEST,
+            self.msg_type, source.topic, functools.partial(self._on_message, index),
+            COMMAND_READER,
             callback_group=RateLimitedGroup(1.0 / self.mux.config.max_rate),
             event_callbacks=SubscriptionEventCallbacks(
                 matched=functools.partial(self._on_matched, index)))
@@ -88,7 +90,7 @@ class CommandInputs:
         """Give the mux every source's publishers; shed a flooded source, take it back after."""
         now = self._now()
         for index, source in enumerate(self._inputs):
-            found = publishers(self.node, source.topic, self.msg_type, LATEST)
+            found = publishers(self.node, source.topic, self.msg_type, COMMAND_READER)
             self.mux.set_publishers(index, found.reaching, source.writers, found.unmatched)
             flooded = self.mux.flooded(index, now)
             if flooded and source.subscription is not None:

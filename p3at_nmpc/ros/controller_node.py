@@ -6,7 +6,7 @@ Subscribes ``odometry/filtered`` (``nav_msgs/Odometry``, reliable, depth 10); a 
 control period ``dt`` calls the loop's tick and publishes
 
 - ``cmd_vel``: Twist, or TwistStamped when the shared ``cmd_vel_stamped`` is true (reliable,
-  depth 10);
+  depth 10, lifespan :data:`~.qos.COMMAND_LIFESPAN`: :mod:`.qos`);
 - ``reference/current``: the nominal reference pose and ``vr, wr`` at this step (Odometry);
 - ``reference/path``: the whole nominal reference (Path, transient local), once at start;
 - ``controller/predicted_path``: the controller's predicted poses (NMPC only);
@@ -60,7 +60,7 @@ from .conversions import (MessageError, odometry_msg, path_msg, pose_from_odomet
 from .graph import GRAPH_PERIOD, publishers
 from .markers import obstacle_markers
 from .node_base import ConfiguredNode, level_byte, RosLog
-from .qos import LATCHED, RELIABLE, subscribe_any_durability
+from .qos import COMMAND, COMMAND_READER, LATCHED, RELIABLE, subscribe_any_durability
 from ..app import roster
 from ..app.path_file import offer_path_file
 from ..config import ConfigError, SharedConfig
@@ -116,7 +116,7 @@ class ControllerNode(ConfiguredNode):
         self._stamped = shared.cmd_vel_stamped
         self.create_subscription(Odometry, 'odometry/filtered', self._on_odometry, RELIABLE)
         self._cmd_type = TwistStamped if self._stamped else Twist
-        self._cmd_pub = self.create_publisher(self._cmd_type, 'cmd_vel', RELIABLE)
+        self._cmd_pub = self.create_publisher(self._cmd_type, 'cmd_vel', COMMAND)
         subscribe_any_durability(self, Bool, 'e_stop', self._on_e_stop)
         self.create_timer(GRAPH_PERIOD, self._read_graph,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -190,7 +190,7 @@ class ControllerNode(ConfiguredNode):
     def _read_graph(self) -> None:
         """Hold the loop while another node publishes on this controller's ``cmd_vel``."""
         topic = self._cmd_pub.topic_name
-        found = publishers(self, topic, self._cmd_type, RELIABLE).reaching
+        found = publishers(self, topic, self._cmd_type, COMMAND_READER).reaching
         reason = None
         if len(found) > 1:
             reason = (f'{topic} has {len(found)} publishers ({", ".join(found)}): the robot '

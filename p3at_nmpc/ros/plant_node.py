@@ -2,7 +2,8 @@
 ``plant_node`` (node ``p3at_plant``): the simulated P3-AT over ROS.
 
 Subscribes the command sources ``command.sources`` (default ``cmd_vel``; Twist, or
-TwistStamped with ``cmd_vel_stamped: true``; reliable, depth 1: only the newest counts) and
+TwistStamped with ``cmd_vel_stamped: true``; best effort, depth 1, a lifespan: only the
+newest counts, and a stamped one older than ``cmd_vel_timeout`` not at all) and
 ``e_stop`` (``std_msgs/Bool``, latched or not); a timer at ``rate`` Hz ticks the
 :class:`~p3at_nmpc.loop.plant_loop.PlantLoop` (the same object the in-process simulation runs:
 one commander (:mod:`p3at_nmpc.loop.command_mux`), the zero-order hold of the command in effect,
