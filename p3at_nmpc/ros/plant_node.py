@@ -2,7 +2,8 @@
 ``plant_node`` (node ``p3at_plant``): the simulated P3-AT over ROS.
 
 Subscribes the command sources ``command.sources`` (default ``cmd_vel``; Twist, or
-TwistStamped with ``cmd_vel_stamped: true``; reliable, depth 1: only the newest counts) and
+TwistStamped with ``cmd_vel_stamped: true``; best effort, depth 1, a lifespan: only the
+newest counts, and a stamped one older than ``cmd_vel_timeout`` not at all) and
 ``e_stop`` (``std_msgs/Bool``, latched or not); a timer at ``rate`` Hz ticks the
 :class:`~p3at_nmpc.loop.plant_loop.PlantLoop` (the same object the in-process simulation runs:
 one commander (:mod:`p3at_nmpc.loop.command_mux`), the zero-order hold of the command in effect,
@@ -122,11 +123,13 @@ class PlantNode(ConfiguredNode):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _on_command(self, index: int, msg: Twist | TwistStamped, sequence: int | None) -> None:
+        stamp = (stamp_to_seconds(msg.header.stamp) or None
+                 if isinstance(msg, TwistStamped) else None)
         try:
             self.loop.on_command(command_from_twist(msg), self._seconds(), source=index,
-                                 sequence=sequence)
+                                 sequence=sequence, stamp=stamp)
         except MessageError as err:
-            self.loop.on_command(None, self._seconds(), str(err), index, sequence)
+            self.loop.on_command(None, self._seconds(), str(err), index, sequence, stamp)
 
     def _peer_callback(self, name: str):
         def on_peer(msg: Odometry) -> None:
