@@ -52,6 +52,11 @@ class Entry:
         """Return the module whose ``main()`` runs the node."""
         return f'p3at_nmpc.ros.{self.executable}'
 
+    @property
+    def node_class(self) -> str:
+        """Return the node's class, ``'module:Class'`` (``ekf_node``: ``EkfNode``)."""
+        return self.module + ':' + ''.join(w.capitalize() for w in self.executable.split('_'))
+
 
 ROSTER = (
     Entry('plant_node', 'p3at_plant', 'plant',

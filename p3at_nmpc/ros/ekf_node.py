@@ -7,6 +7,8 @@ is :class:`p3at_nmpc.estimation.ekf.Ekf`.
 
 from __future__ import annotations
 
+from typing import Any
+
 from .estimator_node import EstimatorNode
 from .node_base import run_node
 from ..app import roster
@@ -19,9 +21,9 @@ ENTRY = roster.entry('ekf_node')
 class EkfNode(EstimatorNode):
     """The EKF behind ``cmd_vel``, ``sensors/*`` and ``odometry/filtered``."""
 
-    def __init__(self) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         """Build the node of the roster's ``ekf_node`` entry from its parameters."""
-        super().__init__(ENTRY)
+        super().__init__(ENTRY, **kwargs)
 
 
 def main(args: list[str] | None = None) -> None:

@@ -49,12 +49,17 @@ def _stamp(ns: int) -> Time:
 class EstimatorNode(ConfiguredNode):
     """An estimator of the roster behind the topics of the module text."""
 
-    def __init__(self, entry: roster.Entry) -> None:
-        """Declare the parameters of ``entry``, build its estimator and loop, and subscribe."""
+    def __init__(self, entry: roster.Entry, **kwargs: Any) -> None:
+        """
+        Declare the parameters of ``entry``, build its estimator and loop, and subscribe.
+
+        ``kwargs`` go to :class:`rclpy.node.Node` (``cli_args`` in a shared process).
+        """
         super().__init__(entry.node, {'shared': (SharedConfig, ''),
                                       'node': (EstimatorLoopConfig, ''),
                                       'command': (CommandConfig, ''),
-                                      'estimator': (roster.load(entry.sections[-1]), '')})
+                                      'estimator': (roster.load(entry.sections[-1]), '')},
+                         **kwargs)
         shared = self.config('shared')
         estimator = roster.load(entry.core)(shared, self.config('estimator'))
         self.loop = EstimatorLoop(estimator, shared, self.config('node'), RosLog(self),

@@ -7,6 +7,8 @@ is :class:`p3at_nmpc.estimation.mhe.Mhe` (real-time iteration, or `solver: ipopt
 
 from __future__ import annotations
 
+from typing import Any
+
 from .estimator_node import EstimatorNode
 from .node_base import run_node
 from ..app import roster
@@ -19,9 +21,9 @@ ENTRY = roster.entry('mhe_node')
 class MheNode(EstimatorNode):
     """The MHE behind ``cmd_vel``, ``sensors/*`` and ``odometry/filtered``."""
 
-    def __init__(self) -> None:
+    def __init__(self, **kwargs: Any) -> None:
         """Build the node of the roster's ``mhe_node`` entry from its parameters."""
-        super().__init__(ENTRY)
+        super().__init__(ENTRY, **kwargs)
 
 
 def main(args: list[str] | None = None) -> None:

@@ -18,13 +18,15 @@ import os
 import signal
 import sys
 import threading
-from typing import Any, Callable, Mapping
+import traceback
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import (Executor, ExternalShutdownException, ShutdownException,
+                             SingleThreadedExecutor, TimeoutException)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
@@ -35,8 +37,8 @@ from ..app.params_file import check_ros_arguments
 from ..config import ConfigError, from_values, param_specs, ParamSpec, validate_value
 from ..loop.status import Status
 
-__all__ = ['ConfiguredNode', 'RosLog', 'level_byte', 'run_node', 'OK', 'WARN', 'ERROR',
-           'STALE']
+__all__ = ['ConfiguredNode', 'RosLog', 'level_byte', 'run_node', 'run_nodes', 'OK', 'WARN',
+           'ERROR', 'STALE']
 
 #: The longest a stop signal, or the death of the launcher, waits for the spin to see it [s].
 SPIN_PERIOD = 0.1
@@ -292,30 +294,82 @@ def _launcher_pid() -> int | None:
         return None
 
 
-def _spin(node: Node) -> None:
+class _Spinner:
     """
-    Spin until the context shuts down, or the launcher that started the node is gone.
+    Spin the executors of one process until a stop signal, the launcher's end or no node left.
 
-    Each wait lasts at most :data:`SPIN_PERIOD`: a Python signal handler runs only between
-    waits, so that a node whose executor never wakes (``use_sim_time`` and no ``/clock``)
-    would otherwise never see SIGINT or SIGTERM.  A node started by a launcher
+    The first executor spins in the main thread, each other one in a thread of its own.  Each
+    wait lasts at most :data:`SPIN_PERIOD`: a Python signal handler runs only between waits,
+    so that a node whose executor never wakes (``use_sim_time`` and no ``/clock``) would
+    otherwise never see SIGINT or SIGTERM.  A node started by a launcher
     (:data:`~p3at_nmpc.app.launcher.PARENT_PID_ENV`) whose parent is now another process
     (the launcher was killed and the node re-parented) stops as if signalled.
+
+    A node whose callback raises is a node that died: it says so (the traceback, or one line
+    for an I/O error), gives its last words (:meth:`ConfiguredNode.on_shutdown`) and is
+    destroyed, as its own process would exit; the other nodes of the process run on.
     """
-    launcher = _launcher_pid()
-    executor = rclpy.get_global_executor()
-    executor.add_node(node)
-    _SPINNING.set()
-    try:
-        while executor.context.ok() and not _STOP.is_set():
-            executor.spin_once(timeout_sec=SPIN_PERIOD)
-            if launcher is not None and os.getppid() != launcher:
-                node.get_logger().warning(f'the launcher (process {launcher}) is gone: '
-                                          'stopping')
-                return
-    finally:
-        _SPINNING.clear()
+
+    def __init__(self, executors: Sequence[Executor]) -> None:
+        """Spin ``executors``, each holding its nodes already."""
+        self.executors = list(executors)
+        #: The nodes that died.
+        self.dead: list[Node] = []
+        self._launcher = _launcher_pid()
+
+    def run(self) -> None:
+        """Spin until stopped (the module's first stop signal) or no node is left."""
+        threads = [threading.Thread(target=self._spin, args=(e,), daemon=True)
+                   for e in self.executors[1:]]
+        _SPINNING.set()
+        try:
+            for thread in threads:
+                thread.start()
+            main = self.executors[0]
+            while not _STOP.is_set() and rclpy.ok() and any(e.get_nodes()
+                                                            for e in self.executors):
+                if main.get_nodes():
+                    self._spin_once(main)
+                else:
+                    _STOP.wait(SPIN_PERIOD)
+                if self._launcher is not None and os.getppid() != self._launcher:
+                    print(f'warning: the launcher (process {self._launcher}) is gone: '
+                          'stopping', file=sys.stderr, flush=True)
+                    break
+        finally:
+            _STOP.set()
+            for thread in threads:
+                thread.join()
+            _SPINNING.clear()
+
+    def _spin(self, executor: Executor) -> None:
+        while not _STOP.is_set() and executor.get_nodes() and executor.context.ok():
+            self._spin_once(executor)
+
+    def _spin_once(self, executor: Executor) -> None:
+        """Run one ready callback (waiting at most SPIN_PERIOD); a raising node dies."""
+        try:
+            handler, _, node = executor.wait_for_ready_callbacks(timeout_sec=SPIN_PERIOD)
+        except TimeoutException:
+            return
+        except (ShutdownException, ExternalShutdownException):
+            _STOP.set()
+            return
+        handler()
+        error = handler.exception()
+        if error is not None:
+            self._died(executor, node, error)
+
+    def _died(self, executor: Executor, node: Node, error: BaseException) -> None:
+        if isinstance(error, OSError):
+            print(f'error: {error}', file=sys.stderr, flush=True)
+        else:
+            print(f'{node.get_fully_qualified_name()} died:', file=sys.stderr)
+            traceback.print_exception(error, file=sys.stderr)
         executor.remove_node(node)
+        self.dead.append(node)
+        _last_words([node])
+        node.destroy_node()
 
 
 def settle_heap() -> None:
@@ -344,13 +398,29 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> None
     :meth:`ConfiguredNode.on_shutdown` can still publish (a controller's zero command) and
     close files (the recorder's bag); a second signal cannot interrupt that.  Exit status: 0
     after a clean stop (a signal, or the launcher gone); 2 for unreadable arguments or a bad
-    parameter (one line on stderr, no traceback); 1 for an I/O error.
+    parameter (one line on stderr, no traceback); 1 for an I/O error, or a callback that
+    raised (with its traceback).
     """
     args = sys.argv if args is None else args
+    run_nodes([[factory]], args, [args])
+
+
+def run_nodes(groups: Sequence[Sequence[Callable[[], Node]]], args: list[str],
+              node_args: Sequence[list[str]] = ()) -> None:
+    """
+    Run the nodes of ``groups`` in one process, an executor per group, then exit.
+
+    As :func:`run_node` does for one node, with ``args`` given to ``rclpy.init`` and each
+    of ``node_args`` (every node's own ``--ros-args``) checked first.  The nodes are built
+    in order; at the stop they give their last words in the reverse order (a controller
+    started after its plant commands zero before the plant stops).  Exit status: that of
+    :func:`run_node`, 1 if any node died during the run.
+    """
     for signum in STOP_SIGNALS:
         signal.signal(signum, _interrupt)
     try:
-        check_ros_arguments(args)
+        for checked in node_args:
+            check_ros_arguments(checked)
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except ConfigError as err:
         print(f'error: {err}', file=sys.stderr)
@@ -361,12 +431,20 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> None
     except KeyboardInterrupt:  # stopped before it started
         rclpy.try_shutdown()
         sys.exit(0)
-    node = None
+    nodes: list[Node] = []
     status = 0
     try:
-        node = factory()
+        executors = []
+        for group in groups:
+            executors.append(SingleThreadedExecutor())
+            for factory in group:
+                nodes.append(factory())
+                executors[-1].add_node(nodes[-1])
         settle_heap()
-        _spin(node)
+        spinner = _Spinner(executors)
+        spinner.run()
+        nodes = [n for n in nodes if n not in spinner.dead]
+        status = 1 if spinner.dead else 0
     except ConfigError as err:
         print(f'error: {err}', file=sys.stderr)
         status = 2
@@ -377,28 +455,35 @@ def run_node(factory: Callable[[], Node], args: list[str] | None = None) -> None
         pass
     finally:
         _ignore_signals()
-        if node is not None:
-            try:
-                if isinstance(node, ConfiguredNode):
-                    node.on_shutdown()
-            except OSError as err:
-                print(f'error: {err}', file=sys.stderr)
-                status = 1
-        _destroy_within(node, DESTROY_TIMEOUT, status)
+        status = max(status, _last_words(reversed(nodes)))
+        _destroy_within(nodes, DESTROY_TIMEOUT, status)
     sys.exit(status)
 
 
-def _destroy_within(node: Node | None, timeout: float, status: int) -> None:
+def _last_words(nodes: Iterable[Node]) -> int:
+    """Call every node's :meth:`ConfiguredNode.on_shutdown`; return 1 after an I/O error."""
+    status = 0
+    for node in nodes:
+        try:
+            if isinstance(node, ConfiguredNode):
+                node.on_shutdown()
+        except OSError as err:
+            print(f'error: {err}', file=sys.stderr)
+            status = 1
+    return status
+
+
+def _destroy_within(nodes: Sequence[Node], timeout: float, status: int) -> None:
     """
-    Destroy the node and shut rclpy down, or exit with ``status`` after ``timeout`` seconds.
+    Destroy the nodes and shut rclpy down, or exit with ``status`` after ``timeout`` seconds.
 
     Deleting a DDS writer blocked for good inside Fast DDS at the end of a run of 31
-    processes on two cores (a plant killed 13 s after SIGINT); everything the node owes
-    its peers and its files is done by then (``on_shutdown``), so a node whose destruction
-    hangs ends anyway, with the status it would have had, and says so.
+    processes on two cores (a plant killed 13 s after SIGINT); everything the nodes owe
+    their peers and their files is done by then (``on_shutdown``), so a process whose
+    destruction hangs ends anyway, with the status it would have had, and says so.
     """
     def destroy() -> None:
-        if node is not None:
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
 

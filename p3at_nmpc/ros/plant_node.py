@@ -68,13 +68,17 @@ MARKER_PERIOD = 0.5
 class PlantNode(ConfiguredNode):
     """The P3-AT simulator node: a :class:`PlantLoop` behind the topics of the module text."""
 
-    def __init__(self) -> None:
-        """Declare parameters, build the plant and its loop, and start the integration timer."""
+    def __init__(self, **kwargs: Any) -> None:
+        """
+        Declare parameters, build the plant and its loop, and start the integration timer.
+
+        ``kwargs`` go to :class:`rclpy.node.Node` (``cli_args`` in a shared process).
+        """
         super().__init__('p3at_plant', {'shared': (SharedConfig, ''), 'plant': (PlantConfig, ''),
                                         'laser': (LaserConfig, ''),
                                         'clock': (ClockConfig, ''),
                                         'command': (CommandConfig, ''),
-                                        'peers': (PeersConfig, '')})
+                                        'peers': (PeersConfig, '')}, **kwargs)
         shared, config = self.config('shared'), self.config('plant')
         clock_config, laser = self.config('clock'), self.config('laser')
         self.plant = Plant(shared, config)

@@ -54,6 +54,9 @@ def test_each_entry_names_a_node_module_with_a_main(e):
     with open(spec.origin) as f:
         tree = ast.parse(f.read())
     assert 'main' in {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
+    module, name = e.node_class.split(':')  # what a shared process builds (ros/node_host.py)
+    assert module == e.module
+    assert name in {n.name for n in tree.body if isinstance(n, ast.ClassDef)}
 
 
 @pytest.mark.parametrize('e', roster.ROSTER, ids=lambda e: e.executable)
