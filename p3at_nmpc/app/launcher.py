@@ -4,8 +4,10 @@ Start and stop the package's nodes as separate processes (no rclpy, no ros2 laun
 ``p3at launch`` and the system tests both use this: every node runs as
 ``python -m p3at_nmpc.ros.<module> --ros-args ...`` in its own process group, with DDS
 discovery kept on this host (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless already
-set).  Stopping sends SIGINT (the nodes close cleanly: the recorder finishes its bag, a
-controller commands zero), then SIGTERM, then SIGKILL, so that nothing is left behind.
+set); or several nodes share one process (:class:`HostSpec`, ``python -m
+p3at_nmpc.ros.node_host``; :func:`share_processes`: a process per robot).  Stopping sends
+SIGINT (the nodes close cleanly: the recorder finishes its bag, a controller commands zero),
+then SIGTERM, then SIGKILL, so that nothing is left behind.
 
 The launcher owns its nodes also when it cannot stop them: each node gets the launcher's
 process id in :data:`PARENT_PID_ENV`, and ``run_node`` stops the node cleanly once its parent
@@ -31,7 +33,8 @@ from .params import fastdds_profile
 from .params_file import RclDumper
 
 __all__ = ['FASTDDS_PROFILE_ENV', 'PARENT_PID_ENV', 'STOP_SIGNALS', 'Interrupted', 'StopSignals',
-           'ros_environment', 'NodeSpec', 'NodeProcess', 'NodeGroup', 'overrides_yaml']
+           'ros_environment', 'NodeSpec', 'HostSpec', 'HOST_MODULE', 'PROCESS_PER',
+           'share_processes', 'NodeProcess', 'NodeGroup', 'overrides_yaml']
 
 #: The environment variable holding the process id of the launcher that started a node.
 PARENT_PID_ENV = 'P3AT_PARENT_PID'
@@ -88,6 +91,11 @@ class NodeSpec:
         """Return the node's name (the roster's)."""
         return roster.entry(self.executable).node
 
+    @property
+    def nodes(self) -> tuple['NodeSpec', ...]:
+        """Return the nodes of its process: itself."""
+        return (self,)
+
     def command(self, overrides_file: str | os.PathLike | None = None) -> list[str]:
         """
         Return the command line: ``python -m MODULE --ros-args ...``.
@@ -99,7 +107,11 @@ class NodeSpec:
             module = roster.entry(self.executable).module
         except KeyError as err:
             raise ValueError(err.args[0]) from None
-        cmd = [sys.executable, '-m', module, '--ros-args']
+        return [sys.executable, '-m', module] + self.ros_arguments(overrides_file)
+
+    def ros_arguments(self, overrides_file: str | os.PathLike | None = None) -> list[str]:
+        """Return its ``--ros-args ...`` (see :meth:`command`)."""
+        cmd = ['--ros-args']
         for f in list(self.params_files) + ([overrides_file] if overrides_file else []):
             cmd += ['--params-file', str(f)]
         for old, new in self.remaps.items():
@@ -111,22 +123,79 @@ class NodeSpec:
         return cmd
 
 
+#: The module that runs several nodes in one process.
+HOST_MODULE = 'p3at_nmpc.ros.node_host'
+#: How the nodes of ``p3at launch`` share processes (:func:`share_processes`).
+PROCESS_PER = ('node', 'robot', 'fleet')
+
+
+@dataclass
+class HostSpec:
+    """Several nodes in one process (:data:`HOST_MODULE`), an executor per namespace."""
+
+    nodes: tuple[NodeSpec, ...]
+    executable = 'node_host'
+
+    def command(self, *overrides_files: str | os.PathLike | None) -> list[str]:
+        """
+        Return ``python -m HOST_MODULE EXE --ros-args ... -- EXE ...``.
+
+        Each node has the arguments it would have alone (:meth:`NodeSpec.ros_arguments`),
+        with its overrides file of ``overrides_files`` (one per node, None for none).
+        """
+        cmd = [sys.executable, '-m', HOST_MODULE]
+        for node, overrides in zip(self.nodes, overrides_files or [None] * len(self.nodes)):
+            roster.entry(node.executable)  # KeyError names the known ones
+            cmd += [node.executable, *node.ros_arguments(overrides), '--']
+        return cmd
+
+
+def share_processes(specs: Sequence[NodeSpec], per: str) -> list[NodeSpec | HostSpec]:
+    """
+    Return the processes that run ``specs``: a process per node, per robot, or one for all.
+
+    ``per`` is one of :data:`PROCESS_PER`.  ``robot`` puts the nodes of each namespace in a
+    process of their own (in the order given), ``fleet`` every robot's nodes in one; the
+    recorder, which must outlive them all to close its bag, always keeps its own process.
+    """
+    if per not in PROCESS_PER:
+        raise ValueError(f'process per {per!r}: choose one of {", ".join(PROCESS_PER)}')
+    if per == 'node':
+        return list(specs)
+    alone: list[NodeSpec | HostSpec] = []
+    shared: dict[str, list[NodeSpec]] = {}
+    for spec in specs:
+        if roster.entry(spec.executable).role == 'recorder':
+            alone.append(spec)
+        else:
+            shared.setdefault(spec.namespace if per == 'robot' else '', []).append(spec)
+    return alone + [HostSpec(tuple(nodes)) for nodes in shared.values()]
+
+
 class NodeProcess:
     """A running node process with its output captured to a log file."""
 
-    def __init__(self, spec: NodeSpec, log_path: str | os.PathLike,
+    def __init__(self, spec: NodeSpec | HostSpec, log_path: str | os.PathLike,
                  env: Mapping[str, str] | None = None) -> None:
-        """Start the node described by ``spec``; its stdout and stderr go to ``log_path``."""
+        """
+        Start the node(s) described by ``spec``; their stdout and stderr go to ``log_path``.
+
+        Each node's overrides go beside the log: ``NAME.params.yaml`` for a node alone,
+        ``NAME.NODE.params.yaml`` for each node of a shared process.
+        """
         self.spec = spec
         self.log_path = Path(log_path)
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        overrides = None
-        if spec.parameters:
-            overrides = self.log_path.with_suffix('.params.yaml')
-            overrides.write_text(overrides_yaml(spec.node_name, spec.parameters))
+        files: list[Path | None] = []
+        for node in spec.nodes:
+            files.append(None)
+            if node.parameters:
+                suffix = '' if isinstance(spec, NodeSpec) else f'.{node.node_name}'
+                files[-1] = self.log_path.with_suffix(f'{suffix}.params.yaml')
+                files[-1].write_text(overrides_yaml(node.node_name, node.parameters))
         self._log: IO[bytes] = open(self.log_path, 'wb')
         self.process = subprocess.Popen(
-            spec.command(overrides), stdout=self._log, stderr=subprocess.STDOUT,
+            spec.command(*files), stdout=self._log, stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL, start_new_session=True,
             env={**ros_environment(env), PARENT_PID_ENV: str(os.getpid())})
 
@@ -177,8 +246,8 @@ class NodeGroup:
         self.env = env
         self.nodes: list[NodeProcess] = []
 
-    def start(self, spec: NodeSpec) -> NodeProcess:
-        """Start one more node."""
+    def start(self, spec: NodeSpec | HostSpec) -> NodeProcess:
+        """Start one more node (or process of nodes)."""
         tag = f'{len(self.nodes):02d}_{spec.executable}'
         node = NodeProcess(spec, self.log_dir / f'{tag}.log', self.env)
         self.nodes.append(node)

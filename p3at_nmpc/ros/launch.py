@@ -2,8 +2,9 @@
 ``p3at launch``: the whole system over real DDS, recorded, then reported.
 
 Starts ``recorder_node``, ``plant_node``, the chosen estimator and the chosen controller as
-separate processes with one parameter file (plus ``--set`` overrides), waits until every
-node reports on ``/diagnostics``, runs for ``--duration`` seconds, stops the nodes in a safe
+separate processes (or, ``--process-per robot``, a robot's nodes in one process:
+:mod:`p3at_nmpc.ros.node_host`) with one parameter file (plus ``--set`` overrides), waits
+until every node reports on ``/diagnostics``, runs for ``--duration`` seconds, stops the nodes in a safe
 order (controller first, so the robot stops; recorder last, so the bag holds the end), and
 writes the report beside the bag: ``OUT/bag/``, ``OUT/*.png``, ``OUT/metrics.json``,
 ``OUT/logs/``.  This is a stand-in for ``ros2 launch`` where ROS 2 is installed from PyPI;
@@ -37,7 +38,8 @@ import yaml
 
 from ..app import roster
 from ..app.fleet_file import FleetRobot, read_fleet_file
-from ..app.launcher import Interrupted, NodeGroup, NodeSpec, ros_environment, StopSignals
+from ..app.launcher import (Interrupted, NodeGroup, NodeSpec, PROCESS_PER, ros_environment,
+                            share_processes, StopSignals)
 from ..app.output import output_dir
 from ..app.params import (add_system_arguments, default_params_file, node_specs,
                           route_overrides, system_overrides)
@@ -81,6 +83,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='start the robots of a fleet file in one world, each in its '
                              'namespace (see p3at_nmpc/app/fleet_file.py); one recorder, one '
                              'bag, one report per robot and one of the fleet')
+    parser.add_argument('--process-per', choices=PROCESS_PER, default='node',
+                        help='node: every node a process of its own (default); robot: the '
+                             'plant, estimator and controller of a robot share one process '
+                             '(an executor per robot: a fleet on a small machine, see '
+                             'docs/performance.md); fleet: every robot in one process. The '
+                             'recorder keeps its own')
     parser.add_argument('--startup-timeout', type=float, default=180.0,
                         help='seconds to wait for every node (the first NMPC build compiles C)')
     parser.add_argument('--no-report', action='store_true', help='record only')
@@ -269,8 +277,8 @@ def _launch(args: argparse.Namespace, params: Path, out: Path,
     with NodeGroup(out / 'logs', env) as group:
         specs = [s for s in _specs(robots, params, overrides, bag_dir)
                  if roster.entry(s.executable).role in args.only]
-        for spec in specs:
-            group.start(spec)
+        for process in share_processes(specs, args.process_per):
+            group.start(process)
         wanted = {_fqn(s.namespace, s.node_name) for s in specs}
         start = time.monotonic()
         while not wanted <= set(monitor.latest) and not group.failed() \
