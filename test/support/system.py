@@ -2,10 +2,11 @@
 A whole system under test: robots in namespaces, one recorder, an independent witness.
 
 Each robot is a plant, an estimator and a controller, every node a separate process
-(:class:`~p3at_nmpc.app.launcher.NodeGroup`) in a DDS domain of its own; one recorder records
-every topic, and a *witness* in the test process hears every topic too (sequence numbers,
-and which nodes report).  The load tests, the in-process / DDS agreement and the collision
-counts run on it.
+(:class:`~p3at_nmpc.app.launcher.NodeGroup`), or a robot's nodes in one
+(``process_per='robot'``, as ``p3at launch --process-per robot``), in a DDS domain of its
+own; one recorder records every topic, and a *witness* in the test process hears every
+topic too (sequence numbers, and which nodes report).  The load tests, the in-process / DDS
+agreement and the collision counts run on it.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry, Path as PathMsg
 import numpy as np
 from p3at_nmpc.app import roster
-from p3at_nmpc.app.launcher import NodeGroup, NodeProcess, NodeSpec
+from p3at_nmpc.app.launcher import HostSpec, NodeGroup, NodeProcess, NodeSpec, share_processes
 from p3at_nmpc.app.params import node_specs
 from p3at_nmpc.app.params_file import load_parameters
 from p3at_nmpc.config import from_values, SharedConfig
@@ -258,8 +259,9 @@ class LoadSample:
 
     seconds: float
     load_1min: list[float]
-    process_cpu: dict[str, float]  # node -> fraction of one core
+    process_cpu: dict[str, float]  # process (a node, or /NAMESPACE/node_host) -> one core's
     machine_busy: float  # fraction of all cores
+    processes: int
 
 
 def quiet_domain() -> int:
@@ -297,8 +299,14 @@ class System:
     """The recorder and the robots' nodes as processes, with the witness listening."""
 
     def __init__(self, tmp_path: Path, robots: list[Robot], dt: float,
-                 nmpc_parameters: dict[str, Any] | None = None) -> None:
-        """Start the witness, then the recorder, then every robot's nodes."""
+                 nmpc_parameters: dict[str, Any] | None = None,
+                 process_per: str = 'node') -> None:
+        """
+        Start the witness, then the recorder, then every robot's nodes.
+
+        ``process_per`` (:func:`~p3at_nmpc.app.launcher.share_processes`): ``node``, every
+        node a process; ``robot``, a robot's three nodes in one.
+        """
         self.robots = robots
         self.dt = dt
         self.bag_dir = tmp_path / 'bag'
@@ -306,16 +314,26 @@ class System:
         self.witness = Witness([t for r in robots for t in r.topics()], self.domain)
         self.group = NodeGroup(tmp_path / 'logs',
                                dict(os.environ, ROS_DOMAIN_ID=str(self.domain)))
-        self.nodes: dict[str, NodeProcess] = {}  # fully qualified node name -> process
-        self.nodes[RECORDER] = self.group.start(NodeSpec(
-            'recorder_node', [CONFIG], {'dt': dt, 'output': str(self.bag_dir)}))
+        specs = {RECORDER: NodeSpec('recorder_node', [CONFIG],
+                                    {'dt': dt, 'output': str(self.bag_dir)})}
         for robot in robots:
             for role, exe in robot.executables().items():
                 values = robot.values(role, dt)
                 if exe == 'nmpc_node':
                     values.update(nmpc_parameters or {})
-                self.nodes[robot.node(role)] = self.group.start(
-                    NodeSpec(exe, [CONFIG], values, namespace=robot.namespace))
+                specs[robot.node(role)] = NodeSpec(exe, [CONFIG], values,
+                                                   namespace=robot.namespace)
+        names = {id(spec): name for name, spec in specs.items()}
+        self.nodes: dict[str, NodeProcess] = {}  # fully qualified node name -> process
+        #: process name (the node's, or /NAMESPACE/node_host) -> process
+        self.processes: dict[str, NodeProcess] = {}
+        for spec in share_processes(list(specs.values()), process_per):
+            process = self.group.start(spec)
+            for node in spec.nodes:
+                self.nodes[names[id(node)]] = process
+            label = (f'/{spec.nodes[0].namespace}/{spec.executable}'.replace('//', '/')
+                     if isinstance(spec, HostSpec) else names[id(spec)])
+            self.processes[label] = process
 
     def logs(self, last: int = 1500) -> str:
         """Return the tail of every node's log."""
@@ -339,7 +357,7 @@ class System:
 
     def run(self, seconds: float) -> LoadSample:
         """Run for ``seconds`` (failing at once if a node exits); measure the load."""
-        cpu0 = {name: _process_cpu(node.process.pid) for name, node in self.nodes.items()}
+        cpu0 = {name: _process_cpu(p.process.pid) for name, p in self.processes.items()}
         busy0, total0 = _machine_cpu()
         start = time.monotonic()
         load = []
@@ -348,13 +366,14 @@ class System:
             load.append(os.getloadavg()[0])
             assert not self.failed(), f'exited while running: {self.failed()}\n{self.logs()}'
         wall = time.monotonic() - start
-        cpu = {name: (_process_cpu(node.process.pid) - cpu0[name]) / wall
-               for name, node in self.nodes.items()}
+        cpu = {name: (_process_cpu(p.process.pid) - cpu0[name]) / wall
+               for name, p in self.processes.items()}
         busy1, total1 = _machine_cpu()
         single = [t for r in self.robots for t in r.topics()]
         foreign = self.witness.foreign(set(self.nodes), single)
         assert not foreign, f'DDS domain {self.domain} is not ours alone: {foreign}'
-        return LoadSample(wall, load, cpu, (busy1 - busy0) / max(total1 - total0, 1e-9))
+        return LoadSample(wall, load, cpu, (busy1 - busy0) / max(total1 - total0, 1e-9),
+                          len(self.processes))
 
     def drive(self, seconds: float) -> None:
         """
@@ -415,10 +434,10 @@ def check_ran_and_stopped(system: System, codes: dict[str, int]) -> None:
 def run_system(tmp_path: Path, robots: list[Robot], seconds: float,
                dt: float = 0.1) -> tuple[System, float]:
     """
-    Run ``robots`` until each has driven ``seconds`` once every node reports, stop them in order,
-    check each one.
+    Run ``robots`` until each has driven ``seconds``, stop them in order, check each one.
 
-    Return the stopped system (its bag, its witness) and the seconds it took to come up.
+    The ``seconds`` count once every node reports.  Return the stopped system (its bag, its
+    witness) and the seconds it took to come up.
     """
     system = System(tmp_path, robots, dt)
     try:
