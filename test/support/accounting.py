@@ -232,7 +232,8 @@ def load_line(load: LoadSample) -> str:
     per_kind = ', '.join(f'{k} {100 * np.mean(v):.1f} %' for k, v in sorted(kinds.items()))
     return (f'load over {load.seconds:.0f} s: 1-min load average {np.mean(load.load_1min):.2f} '
             f'mean, {load.load_1min[-1]:.2f} at the end ({os.cpu_count()} cores); our '
-            f'{load.processes} processes used {ours:.2f} cores; the machine was '
+            f'{load.processes} processes used {ours:.2f} cores and {load.memory_mb:.0f} MB '
+            f'(PSS); the machine was '
             f'{100 * load.machine_busy:.0f} % busy.  Per process: {per_kind}')
 
 

@@ -245,6 +245,16 @@ def _process_cpu(pid: int) -> float:
     return sum(int(f) for f in fields[11:15]) / os.sysconf('SC_CLK_TCK')
 
 
+def _process_memory(pid: int) -> float:
+    """Return the proportional set size [MB] of process ``pid``: shared pages split."""
+    try:
+        text = Path(f'/proc/{pid}/smaps_rollup').read_text()
+    except OSError:
+        return math.nan
+    return next(int(line.split()[1]) for line in text.splitlines()
+                if line.startswith('Pss:')) / 1024.0
+
+
 def _machine_cpu() -> tuple[float, float]:
     """Return (busy, total) CPU seconds of the whole machine since boot."""
     values = [int(v) for v in Path('/proc/stat').read_text().split('\n', 1)[0].split()[1:]]
@@ -262,6 +272,7 @@ class LoadSample:
     process_cpu: dict[str, float]  # process (a node, or /NAMESPACE/node_host) -> one core's
     machine_busy: float  # fraction of all cores
     processes: int
+    memory_mb: float  # our processes' proportional set size at the end, together
 
 
 def quiet_domain() -> int:
@@ -369,11 +380,12 @@ class System:
         cpu = {name: (_process_cpu(p.process.pid) - cpu0[name]) / wall
                for name, p in self.processes.items()}
         busy1, total1 = _machine_cpu()
+        memory = sum(_process_memory(p.process.pid) for p in self.processes.values())
         single = [t for r in self.robots for t in r.topics()]
         foreign = self.witness.foreign(set(self.nodes), single)
         assert not foreign, f'DDS domain {self.domain} is not ours alone: {foreign}'
         return LoadSample(wall, load, cpu, (busy1 - busy0) / max(total1 - total0, 1e-9),
-                          len(self.processes))
+                          len(self.processes), memory)
 
     def drive(self, seconds: float) -> None:
         """
