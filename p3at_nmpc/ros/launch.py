@@ -4,9 +4,9 @@
 Starts ``recorder_node``, ``plant_node``, the chosen estimator and the chosen controller as
 separate processes (or, ``--process-per robot``, a robot's nodes in one process:
 :mod:`p3at_nmpc.ros.node_host`) with one parameter file (plus ``--set`` overrides), waits
-until every node reports on ``/diagnostics``, runs for ``--duration`` seconds, stops the nodes in a safe
-order (controller first, so the robot stops; recorder last, so the bag holds the end), and
-writes the report beside the bag: ``OUT/bag/``, ``OUT/*.png``, ``OUT/metrics.json``,
+until every node reports on ``/diagnostics``, runs for ``--duration`` seconds, stops the
+nodes in a safe order (controller first, so the robot stops; recorder last, so the bag holds
+the end), and writes the report beside the bag: ``OUT/bag/``, ``OUT/*.png``, ``OUT/metrics.json``,
 ``OUT/logs/``.  This is a stand-in for ``ros2 launch`` where ROS 2 is installed from PyPI;
 ``launch/p3at_nmpc.launch.py`` is the same system for a full ROS 2 install.
 
@@ -245,7 +245,7 @@ def _prepare(args: argparse.Namespace
                     'overrides': {n: plain(overrides[r.namespace, n]) for n in _nodes(r)}}
                    for r in robots],
         'recorder': plain(overrides[RECORDER]), 'params': str(params),
-        'duration': args.duration}))
+        'duration': args.duration, 'process_per': args.process_per}))
     return params, out, robots, overrides
 
 

@@ -1,10 +1,11 @@
 """
 ``p3at launch --fleet FILE`` over real DDS: several robots in one world, one bag, the reports.
 
-Two robots, each in its namespace with its own estimator and controller: one on the paper's
-circle, one on a circle of its own 6 m away (they should never meet).  The plants list each
-other (``world.peers``, set by the launch); one recorder at the root; a report per robot and
-the fleet's (pairs, robot collisions, one figure).  And one robot in two launches of
+Two robots, each in its namespace with its own estimator and controller, each robot's nodes
+in one process (``--process-per robot``): one on the paper's circle, one on a circle of its
+own 6 m away (they should never meet).  The plants list each other (``world.peers``, set by
+the launch); one recorder at the root; a report per robot and the fleet's (pairs, robot
+collisions, one figure).  And one robot in two launches of
 ``--only`` (the plant, the rest), as on the robot's computer and a base station.
 """
 
@@ -46,7 +47,8 @@ def test_a_fleet_runs_in_one_world_with_one_bag_and_every_report(tmp_path):
     fleet = tmp_path / 'fleet.yaml'
     fleet.write_text(FLEET)
     out = tmp_path / 'run'
-    result = _launch(out, '--fleet', str(fleet), '--estimator', 'mhe', '--duration', '15')
+    result = _launch(out, '--fleet', str(fleet), '--estimator', 'mhe', '--duration', '15',
+                     '--process-per', 'robot')
     assert result.returncode == 0, result.stdout + result.stderr
     launched = yaml.safe_load((out / 'launch.yaml').read_text())
     robots = {r['namespace']: r for r in launched['robots']}
@@ -54,6 +56,9 @@ def test_a_fleet_runs_in_one_world_with_one_bag_and_every_report(tmp_path):
     assert robots['robot1']['overrides']['p3at_plant']['world.peers'] == ['robot2']
     assert robots['robot2']['overrides']['p3at_plant']['world.peers'] == ['robot1']
     assert robots['robot2']['overrides']['dfl_controller']['trajectory.center'] == [6.5, 0.0]
+    assert launched['process_per'] == 'robot' and sorted(
+        p.name for p in (out / 'logs').glob('*.log')) == [
+        '00_recorder_node.log', '01_node_host.log', '02_node_host.log']
     metadata = yaml.safe_load((out / 'bag' / 'metadata.yaml').read_text())
     topics = {t['topic_metadata']['name']: t['message_count']
               for t in metadata['rosbag2_bagfile_information']['topics_with_message_count']}
