@@ -2,10 +2,11 @@
 ``p3at launch``: the whole system over real DDS, recorded, then reported.
 
 Starts ``recorder_node``, ``plant_node``, the chosen estimator and the chosen controller as
-separate processes with one parameter file (plus ``--set`` overrides), waits until every
-node reports on ``/diagnostics``, runs for ``--duration`` seconds, stops the nodes in a safe
-order (controller first, so the robot stops; recorder last, so the bag holds the end), and
-writes the report beside the bag: ``OUT/bag/``, ``OUT/*.png``, ``OUT/metrics.json``,
+separate processes (or, ``--process-per robot``, a robot's nodes in one process:
+:mod:`p3at_nmpc.ros.node_host`) with one parameter file (plus ``--set`` overrides), waits
+until every node reports on ``/diagnostics``, runs for ``--duration`` seconds, stops the
+nodes in a safe order (controller first, so the robot stops; recorder last, so the bag holds
+the end), and writes the report beside the bag: ``OUT/bag/``, ``OUT/*.png``, ``OUT/metrics.json``,
 ``OUT/logs/``.  This is a stand-in for ``ros2 launch`` where ROS 2 is installed from PyPI;
 ``launch/p3at_nmpc.launch.py`` is the same system for a full ROS 2 install.
 
@@ -37,7 +38,8 @@ import yaml
 from ..app import roster
 from ..app.fleet_file import (fleet_overrides, FleetRobot, Overrides, read_fleet_file, RECORDER,
                               robot_nodes)
-from ..app.launcher import Interrupted, NodeGroup, NodeSpec, ros_environment, StopSignals
+from ..app.launcher import (Interrupted, NodeGroup, NodeSpec, PROCESS_PER, ros_environment,
+                            share_processes, StopSignals)
 from ..app.output import output_dir
 from ..app.params import add_system_arguments, default_params_file, node_specs, system_overrides
 from ..app.params_file import load_parameters
@@ -80,6 +82,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='start the robots of a fleet file in one world, each in its '
                              'namespace (see p3at_nmpc/app/fleet_file.py); one recorder, one '
                              'bag, one report per robot and one of the fleet')
+    parser.add_argument('--process-per', choices=PROCESS_PER, default='node',
+                        help='node: every node a process of its own (default); robot: the '
+                             'plant, estimator and controller of a robot share one process '
+                             '(an executor per robot: a fleet on a small machine, see '
+                             'docs/performance.md); fleet: every robot in one process. The '
+                             'recorder keeps its own')
     parser.add_argument('--startup-timeout', type=float, default=180.0,
                         help='seconds to wait for every node (the first NMPC build compiles C)')
     parser.add_argument('--no-report', action='store_true', help='record only')
@@ -202,7 +210,7 @@ def _prepare(args: argparse.Namespace
                     'overrides': {n: plain(overrides[r.namespace, n]) for n in robot_nodes(r)}}
                    for r in robots],
         'recorder': plain(overrides[RECORDER]), 'params': str(params),
-        'duration': args.duration}))
+        'duration': args.duration, 'process_per': args.process_per}))
     return params, out, robots, overrides
 
 
@@ -234,8 +242,8 @@ def _launch(args: argparse.Namespace, params: Path, out: Path,
     with NodeGroup(out / 'logs', env) as group:
         specs = [s for s in _specs(robots, params, overrides, bag_dir)
                  if roster.entry(s.executable).role in args.only]
-        for spec in specs:
-            group.start(spec)
+        for process in share_processes(specs, args.process_per):
+            group.start(process)
         wanted = {_fqn(s.namespace, s.node_name) for s in specs}
         start = time.monotonic()
         while not wanted <= set(monitor.latest) and not group.failed() \
