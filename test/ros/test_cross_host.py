@@ -21,6 +21,7 @@ docs/performance.md ("Across hosts and a lossy link") holds, with what the bound
 from __future__ import annotations
 
 from dataclasses import dataclass
+import os
 
 import numpy as np
 from p3at_nmpc.plant import PlantConfig
@@ -78,6 +79,8 @@ ROWS: list[str] = []
 def hosts():
     """Two namespaces joined by a veth, removed after the module (or a failure)."""
     reason = unavailable()
+    if reason and os.environ.get('P3AT_REQUIRE_NETNS'):  # CI: a skip would pass unseen
+        pytest.fail(f'no network namespaces, which P3AT_REQUIRE_NETNS asks for: {reason}')
     if reason:
         pytest.skip(f'no network namespaces: {reason}')
     with TwoHosts() as two:

@@ -32,6 +32,9 @@ __all__ = ['Host', 'TwoHosts', 'unavailable']
 
 #: The link's subnet: link-local, as two hosts on an ad-hoc wireless link would have.
 SUBNET = '169.254.13'
+#: The search path for ip, tc and iptables: the caller's, then where Debian keeps them, so
+#: that a caller whose PATH lacks the sbin directories (``env -i``, cron) still finds them.
+TOOLS_PATH = os.pathsep.join([os.environ.get('PATH', os.defpath), '/usr/sbin', '/sbin'])
 
 
 @dataclass(frozen=True)
@@ -48,19 +51,25 @@ def unavailable() -> str | None:
     if os.geteuid() != 0:
         return 'network namespaces need root (ip netns add)'
     for tool in ('ip', 'tc', 'iptables'):
-        if shutil.which(tool) is None:
+        if shutil.which(tool, path=TOOLS_PATH) is None:
             return f'{tool} is not installed (apt-get install iproute2 iptables)'
     probe = f'p3at-probe-{os.getpid()}'
-    made = subprocess.run(['ip', 'netns', 'add', probe], capture_output=True, text=True)
+    made = subprocess.run(['ip', 'netns', 'add', probe], capture_output=True, text=True,
+                          env=_tools_env())
     if made.returncode != 0:
         return f'ip netns add fails here: {made.stderr.strip()}'
     _run('ip', 'netns', 'del', probe)
     return None
 
 
+def _tools_env(base: Mapping[str, str] | None = None) -> dict[str, str]:
+    """Return ``base`` (default: this process's environment) with :data:`TOOLS_PATH`."""
+    return dict(os.environ if base is None else base, PATH=TOOLS_PATH)
+
+
 def _run(*argv: str, check: bool = True) -> subprocess.CompletedProcess:
     """Run one command of ip / tc / iptables; raise with its stderr if it fails."""
-    done = subprocess.run(argv, capture_output=True, text=True, timeout=30)
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=30, env=_tools_env())
     if check and done.returncode != 0:
         raise RuntimeError(f'{" ".join(argv)}: {done.stderr.strip()}')
     return done
@@ -116,7 +125,7 @@ class TwoHosts:
         ``ROS_STATIC_PEERS`` names the peer's address, so that discovery does not rest on
         multicast alone (a wireless link may filter it).
         """
-        return dict(base, ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET',
+        return dict(_tools_env(base), ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET',
                     ROS_STATIC_PEERS=self.peer(host).address,
                     FASTDDS_BUILTIN_TRANSPORTS='UDPv4')
 
