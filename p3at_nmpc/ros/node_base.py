@@ -259,8 +259,21 @@ def _plain_text(value: Any) -> str:
 
 
 def _ignore_signals() -> None:
+    """
+    Make later stop signals do nothing: a Python handler that returns, not ``SIG_IGN``.
+
+    Set to ``SIG_IGN`` while another signal was already pending, CPython raises "OSError:
+    Signal 2 ignored due to race condition" out of the handler into whatever the node was
+    doing: in CI an EKF node printed it at its stop, and two plants, whose handler it left
+    before the spin was told to stop, spun on with every later signal ignored until they
+    were killed (-9) -- the plants "that did not stop within 13 s" of the last two CI runs.
+    """
     for signum in STOP_SIGNALS:
-        signal.signal(signum, signal.SIG_IGN)
+        signal.signal(signum, _later_signal)
+
+
+def _later_signal(signum: int, frame: Any) -> None:
+    """Do nothing: the stop is under way (see :func:`_ignore_signals`)."""
 
 
 #: Set by the first stop signal once the node spins: :func:`_spin` ends at its next wait.
@@ -279,11 +292,12 @@ def _interrupt(signum: int, frame: Any) -> None:
     out as a ``TypeError`` and end the node with a traceback and status 1 -- as an EKF node
     did once in 200 stops.
     """
+    spinning = _SPINNING.is_set()
+    if spinning:
+        _STOP.set()  # first: nothing below may keep the spin from ending
     _ignore_signals()
-    if _SPINNING.is_set():
-        _STOP.set()
-        return
-    raise KeyboardInterrupt
+    if not spinning:
+        raise KeyboardInterrupt
 
 
 def _launcher_pid() -> int | None:

@@ -257,4 +257,7 @@ def test_a_full_disk_does_not_stop_the_mission(tmp_path):
     assert 'warning: the recorder reported: stopped recording: no space left on device' \
         in output, output
     assert 'no space left on device' in info['custom_data']['stopped']
-    assert 1.0 < recorded_for < 12.0
+    # Something was recorded before the disk filled, and it filled long before the end: in a
+    # fresh-clone CI run the 384 kB held 0.87 s of ground truth (the latched messages and
+    # the start-up's burst come first), elsewhere 1-2 s.
+    assert 0.5 < recorded_for < 12.0
