@@ -260,20 +260,29 @@ def _plain_text(value: Any) -> str:
 
 def _ignore_signals() -> None:
     """
-    Make later stop signals do nothing: a Python handler that returns, not ``SIG_IGN``.
+    Ignore later stop signals (``SIG_IGN``: also while the interpreter shuts down).
 
-    Set to ``SIG_IGN`` while another signal was already pending, CPython raises "OSError:
-    Signal 2 ignored due to race condition" out of the handler into whatever the node was
-    doing: in CI an EKF node printed it at its stop, and two plants, whose handler it left
-    before the spin was told to stop, spun on with every later signal ignored until they
-    were killed (-9) -- the plants "that did not stop within 13 s" of the last two CI runs.
+    The launcher signals twice (SIGINT from the stop, SIGINT again from the process's own
+    stop).  Setting ``SIG_IGN`` while a signal is pending makes CPython raise "OSError:
+    Signal 2 ignored due to race condition" out of :func:`signal.signal` before it sets the
+    handler: uncaught, it printed a traceback in an EKF node and left two plants spinning with
+    their stop unset until they were killed (-9) in CI.  It is caught here and the handler
+    set again (the pending signal is ignored, as asked).  A Python handler that does nothing
+    instead is no cure: the interpreter restores the default handlers as it shuts down, and
+    the second SIGINT then ended the process by signal (status -2 instead of 0).
     """
     for signum in STOP_SIGNALS:
-        signal.signal(signum, _later_signal)
+        for _ in range(IGNORE_ATTEMPTS):
+            try:
+                signal.signal(signum, signal.SIG_IGN)
+                break
+            except OSError:
+                continue
 
 
-def _later_signal(signum: int, frame: Any) -> None:
-    """Do nothing: the stop is under way (see :func:`_ignore_signals`)."""
+#: How often :func:`_ignore_signals` tries to set one handler (each try meets at most the
+#: signals pending from before it).
+IGNORE_ATTEMPTS = 5
 
 
 #: Set by the first stop signal once the node spins: :func:`_spin` ends at its next wait.
