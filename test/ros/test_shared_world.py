@@ -17,7 +17,8 @@ from support.system import check_ran_and_stopped, Robot, System
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 RUN = 20.0  # [s]: they meet after about 8 s
-BLIND = {'obstacles.from_scan': False}
+#: Controllers blind to each other: no perception, no peers (the plants still share a world).
+BLIND = {'obstacles.from_scan': False, 'world.peers': []}
 NONE = {'obstacles.x': [], 'obstacles.y': [], 'obstacles.radius': []}
 RADIUS = 0.4  # robot_radius's default [m]
 
