@@ -39,8 +39,10 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: A reader that only wants the newest message (a command): a burst replaces, never queues.
 LATEST = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
-#: How long a command is worth delivering [s]: three control periods of the paper's 0.1 s.
-COMMAND_LIFESPAN = 0.3
+#: How long a command is worth delivering [s]: the plant's default cmd_vel_timeout (0.3 s, three
+#: control periods, dropped so many late commands on a loaded 2-core host that five robots over
+#: DDS stopped and collided; a command within the watchdog's time is still worth applying).
+COMMAND_LIFESPAN = 0.5
 #: The controller's ``cmd_vel`` writer (module text).
 COMMAND = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                      lifespan=Duration(seconds=COMMAND_LIFESPAN))
