@@ -56,7 +56,7 @@ from sensor_msgs.msg import LaserScan
 from std_msgs.msg import Bool, Float64
 from visualization_msgs.msg import MarkerArray
 
-from .conversions import (MessageError, odometry_msg, path_msg, pose_from_odometry,
+from .conversions import (MessageError, odometry_msg, path_msg, peer_state, pose_from_odometry,
                           poses_from_path, scan_from_msg, stamp_to_seconds, twist_msg)
 from .graph import GRAPH_PERIOD, publishers
 from .markers import obstacle_markers
@@ -184,12 +184,8 @@ class ControllerNode(ConfiguredNode):
     def _peer_estimate(self, name: str):
         """Return the callback that gives the loop peer ``name``'s estimate."""
         def on_estimate(msg: Odometry) -> None:
-            try:
-                pose, _ = pose_from_odometry(msg)
-            except MessageError:
-                pose = np.full(3, np.nan)  # refused and counted
-            self.loop.on_peer_estimate(name, stamp_to_seconds(msg.header.stamp), pose,
-                                       float(msg.twist.twist.linear.x))
+            pose, speed, stamp = peer_state(msg)  # an unreadable pose: refused and counted
+            self.loop.on_peer_estimate(name, stamp, pose, speed)
         return on_estimate
 
     def _on_plan(self, msg: Path) -> None:

@@ -23,7 +23,7 @@ from ..perception.laser import Scan
 __all__ = [
     'MessageError', 'ODOM_FRAME', 'BASE_FRAME', 'poses_from_path', 'scan_from_msg',
     'seconds_to_stamp', 'stamp_to_seconds', 'yaw_to_quaternion', 'quaternion_to_yaw',
-    'odometry_msg', 'pose_from_odometry', 'heading_msg', 'parse_heading',
+    'odometry_msg', 'pose_from_odometry', 'peer_state', 'heading_msg', 'parse_heading',
     'LANDMARK_FIELDS', 'landmarks_msg', 'parse_landmarks', 'measurement_from_msgs',
     'twist_msg', 'command_from_twist', 'path_msg', 'LASER_FRAME', 'scan_msg',
 ]
@@ -106,6 +106,19 @@ def pose_from_odometry(msg: Odometry) -> tuple[np.ndarray, np.ndarray]:
     cov = np.asarray(msg.pose.covariance, dtype=float).reshape(6, 6)
     idx = np.array([0, 1, 5])
     return pose, cov[np.ix_(idx, idx)]
+
+
+def peer_state(msg: Odometry) -> tuple[np.ndarray, float, float]:
+    """
+    Return another robot's pose, speed and stamp [s] from its Odometry (world.peers).
+
+    An unreadable pose comes back as NaN, for the receiver to refuse and count.
+    """
+    try:
+        pose, _ = pose_from_odometry(msg)
+    except MessageError:
+        pose = np.full(3, np.nan)
+    return pose, float(msg.twist.twist.linear.x), stamp_to_seconds(msg.header.stamp)
 
 
 def heading_msg(stamp: Time, heading: float, sigma: float) -> Imu:

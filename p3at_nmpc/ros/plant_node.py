@@ -48,7 +48,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from .command_inputs import CommandInputs
 from .conversions import (command_from_twist, heading_msg, landmarks_msg, MessageError,
-                          odometry_msg, pose_from_odometry, scan_msg, stamp_to_seconds)
+                          odometry_msg, peer_state, scan_msg, stamp_to_seconds)
 from .markers import marker, obstacle_markers
 from .node_base import ConfiguredNode, level_byte, RosLog, run_node
 from .qos import LATCHED, RELIABLE
@@ -137,12 +137,8 @@ class PlantNode(ConfiguredNode):
 
     def _peer_callback(self, name: str):
         def on_peer(msg: Odometry) -> None:
-            try:
-                pose, _ = pose_from_odometry(msg)
-            except MessageError:
-                pose = np.full(3, np.nan)  # counted as rejected
-            self.loop.on_peer(name, pose, float(msg.twist.twist.linear.x),
-                              stamp_to_seconds(msg.header.stamp))
+            pose, speed, stamp = peer_state(msg)  # an unreadable pose: counted as rejected
+            self.loop.on_peer(name, pose, speed, stamp)
         return on_peer
 
     def _tick(self) -> None:
