@@ -25,10 +25,12 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 import rclpy
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import (Executor, ExternalShutdownException, ShutdownException,
                              SingleThreadedExecutor, TimeoutException)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
 from rclpy.signals import SignalHandlerOptions
 
 from .graph import namesakes
@@ -140,6 +142,19 @@ class ConfiguredNode(Node):
         self._published_level = OK
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._diagnostics_timer = self.create_timer(1.0, self.publish_diagnostics)
+
+    def create_publisher(self, *args: Any, **kwargs: Any) -> Publisher:
+        """
+        Create a publisher without rclpy's default QoS event handlers, unless given others.
+
+        rclpy gives every publisher and subscription two event handlers (incompatible QoS and
+        type, each logging a warning) that the executor walks in Python at every wake-up: at
+        the plant's 100 Hz they were 40 % of its executor's time (``docs/performance.md``).
+        A mismatch is still reported, by the subscription's side: this package's
+        subscriptions keep theirs, and so do other tools' (rclcpp's and rclpy's defaults).
+        """
+        kwargs.setdefault('event_callbacks', PublisherEventCallbacks(use_default_callbacks=False))
+        return super().create_publisher(*args, **kwargs)
 
     def config(self, key: str) -> Any:
         """Return the current (validated) configuration of section ``key``."""

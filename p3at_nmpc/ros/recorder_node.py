@@ -30,6 +30,7 @@ import functools
 import importlib
 from typing import Any
 
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.subscription import Subscription
 
@@ -190,9 +191,12 @@ class RecorderNode(ConfiguredNode):
                                f'{qos.durability})')
 
     def _subscription(self, name: str, msg_class: type, qos: QosProfile) -> Subscription:
-        return self.create_subscription(msg_class, name,
-                                        functools.partial(self._on_message, name),
-                                        qos_to_rclpy(qos), raw=True)
+        # Without rclpy's default event handlers: the QoS matches every publisher's by
+        # construction (discover() re-matches), and the executor walks each handler at every
+        # wake-up -- two per topic, 116 topics for a ten-robot system.
+        return self.create_subscription(
+            msg_class, name, functools.partial(self._on_message, name), qos_to_rclpy(qos),
+            raw=True, event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
 
     def _resubscribe(self, name: str, recorded: _Recorded, depth: int) -> None:
         """
