@@ -5,7 +5,9 @@ For each scenario -- the paper's, a figure-eight, and an unseen-like one (a wide
 the origin, driven faster, two obstacles of different radii on it, the robot started 0.3 m /
 0.2 rad off its reference) -- five NMPC robots and five DFL robots (EKF, seeds 1-5) run at
 once over real DDS, each in its own namespace with its own plant (one world each: they do
-not see one another), every node a process, one recorder.  The same seeds run in-process
+not see one another), a robot's three nodes in one process (``--process-per robot``: as 31
+processes the ten robots overfill two cores and the recorder misses most messages,
+docs/performance.md), one recorder.  The same seeds run in-process
 (``p3at sim``'s system: the same loops and a model of the transport).  Compared, per scenario
 and controller, over the first ``WINDOW`` seconds after each robot's trajectory clock:
 
@@ -67,13 +69,12 @@ def _robots(scenario: str) -> list[Robot]:
 
 
 @pytest.mark.timeout(400)
-# Ten robots, 31 processes on two cores: in one run of three a tolerance or a node's clean
-# stop failed on one scenario (docs/performance.md). One rerun; a second failure fails.
+# Ten robots, 11 processes on two cores. One rerun; a second failure fails.
 @pytest.mark.flaky(reruns=1)
 @pytest.mark.parametrize('scenario', ['paper', 'figure_eight', 'off_origin'])
 def test_in_process_and_dds_agree_and_nothing_collides(tmp_path, codegen, scenario):
     robots = _robots(scenario)
-    system, up = run_system(tmp_path, robots, RUN)
+    system, up = run_system(tmp_path, robots, RUN, process_per='robot')
     dds: dict[str, list[Metrics]] = {c: [] for c in CONTROLLERS}
     for robot in robots:
         recorded = read_run(system.bag_dir, robot.namespace)

@@ -1,15 +1,15 @@
 """
 Robots that avoid one another over real DDS (issue 13): ``p3at launch --fleet``, one world.
 
-One launch, five robots (EKF, every node a process, one recorder): the shipped three whose
-circles cross nearly at once (``config/fleet_circles.yaml``, NMPC, the paper's obstacle by
-robot3's circle) and the shipped head-on pair (``config/fleet_head_on.yaml``, an NMPC and a
-DFL), moved 6 m down so that the two encounters are apart (every robot still lists the other
-four in ``world.peers``).  Read back from the bag by the fleet report: no robot-robot
-collision (their plants count none, and no pair's centres came within two footprints), no
-obstacle collision, and every robot covered at least 70 % of its reference's distance.
-``test/closed_loop/test_fleet.py`` has the same encounters in-process, and shows that robots
-blind to their peers collide in them.
+One launch, five robots (EKF, a process per robot as a fleet is launched, one recorder): the
+shipped three whose circles cross nearly at once (``config/fleet_circles.yaml``, NMPC, the
+paper's obstacle by robot3's circle) and the shipped head-on pair
+(``config/fleet_head_on.yaml``, an NMPC and a DFL), moved 6 m down so that the two encounters
+are apart (every robot still lists the other four in ``world.peers``).  Read back from the
+bag by the fleet report: no robot-robot collision (their plants count none, and no pair's
+centres came within two footprints), no obstacle collision, and every robot covered at
+least 70 % of its reference's distance.  ``test/closed_loop/test_fleet.py`` has the same
+encounters in-process, and shows that robots blind to their peers collide in them.
 """
 
 from __future__ import annotations
@@ -44,8 +44,8 @@ def _fleet() -> dict:
 
 
 @pytest.mark.timeout(900)
-# 16 processes on two cores: of four runs one failed (robot1 and robot3 0.47 m apart), with
-# two other test runs loading the machine (load 13); one rerun, a second failure fails.
+# As 16 processes on two cores it failed in CI and in three of eight runs here (two robots
+# 0.47 m apart, with the machine loaded); as six. One rerun, a second failure fails.
 @pytest.mark.flaky(reruns=1)
 def test_five_robots_avoid_one_another_over_dds(tmp_path):
     fleet = tmp_path / 'fleet.yaml'
@@ -53,7 +53,8 @@ def test_five_robots_avoid_one_another_over_dds(tmp_path):
     out = tmp_path / 'run'
     result = subprocess.run(
         [sys.executable, '-m', 'p3at_nmpc.app.cli', 'launch', '--fleet', str(fleet),
-         '--estimator', 'ekf', '--controller', 'nmpc', '--duration', '30', '--out', str(out)],
+         '--estimator', 'ekf', '--controller', 'nmpc', '--duration', '30',
+         '--process-per', 'robot', '--out', str(out)],
         capture_output=True, text=True, timeout=400)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     summary = json.loads((out / 'fleet.json').read_text())

@@ -1,19 +1,20 @@
 """
 Obstacles nobody told the controllers about, over real DDS (issue 12).
 
-Every robot is a plant, an EKF and a controller, each a process, in its own namespace and
-world; one recorder; the bag is read back by the independent reader.  The plants know the
-obstacles and cast the laser against them; a *perceiving* controller knows none (its own
-``obstacles.*`` empty) and avoids what it finds in ``scan``, a *knowing* one is the paper's
-system (its obstacles given, ``obstacles.from_scan: false``).  Side by side, at once:
+Every robot is a plant, an EKF and a controller in one process (``--process-per robot``), in
+its own namespace and world; one recorder; the bag is read back by the independent reader.
+The plants know the obstacles and cast the laser against them; a *perceiving* controller
+knows none (its own ``obstacles.*`` empty) and avoids what it finds in ``scan``, a *knowing*
+one is the paper's system (its obstacles given, ``obstacles.from_scan: false``). Two runs of
+four robots side by side (knowing and perceiving, NMPC and DFL):
 
-- the paper's circle past its obstacle, NMPC and DFL;
-- a 10 m route with three obstacles near it, NMPC and DFL.
+- the paper's circle past its obstacle;
+- a 10 m route with three obstacles near it.
 
 Asserted: no collision anywhere; a perceiving robot's path RMS within ``RMS_ALLOWANCE`` of
 the knowing one's; the perceiving controllers used the scans.  (A disc walking across the
 robot's way at 1 m/s is avoided in-process, ``test/closed_loop/test_perceived_obstacles.py``;
-over DDS beside these 27 processes, timed to meet the robot exactly, the NMPC kept 0.032 m
+over DDS beside 27 processes, timed to meet the robot exactly, the NMPC kept 0.032 m
 from it once and touched it once (-0.015 m): see docs/performance.md.)
 ``pytest -s`` prints the table (docs/performance.md keeps the last one).
 """
@@ -55,29 +56,31 @@ def _route_file(tmp_path, name, points):
     return str(path)
 
 
-def _robots(tmp_path) -> list[Robot]:
-    route = {'trajectory.kind': 'path', 'trajectory.speed': SPEED,
-             'path.file': _route_file(tmp_path, 'route', ROUTE),
-             'initial_estimate': [0.0, 0.0, 0.24], **_obstacles(ROUTE_OBSTACLES)}
-    robots = []
-    for controller in ('nmpc', 'dfl'):
-        for kind, known in (('knows', KNOWING), ('sees', NONE)):
-            robots.append(Robot(f'circle_{controller}_{kind}', 'ekf', controller,
-                                initial_pose=CIRCLE_POSE, controller_parameters=known))
-            robots.append(Robot(f'route_{controller}_{kind}', 'ekf', controller,
-                                initial_pose=(0.0, 0.0, 0.24), parameters=route,
-                                controller_parameters=known))
-    return robots
+def _robots(tmp_path, scenario: str) -> list[Robot]:
+    """Return the knowing and the perceiving NMPC and DFL robots of ``scenario``."""
+    if scenario == 'circle':
+        pose, parameters = CIRCLE_POSE, {}
+    else:
+        pose = (0.0, 0.0, 0.24)
+        parameters = {'trajectory.kind': 'path', 'trajectory.speed': SPEED,
+                      'path.file': _route_file(tmp_path, 'route', ROUTE),
+                      'initial_estimate': [0.0, 0.0, 0.24], **_obstacles(ROUTE_OBSTACLES)}
+    return [Robot(f'{scenario}_{controller}_{kind}', 'ekf', controller, initial_pose=pose,
+                  parameters=parameters, controller_parameters=known)
+            for controller in ('nmpc', 'dfl')
+            for kind, known in (('knows', KNOWING), ('sees', NONE))]
 
 
 @pytest.mark.timeout(400)
-# Eight robots, 25 processes on two cores (nine, 28, in the fresh-clone verification, where one
-# plant did not stop within 13 s of SIGINT: killed, the run itself passed), the failure the
-# ten-robot agreement test reruns for. One rerun; a second failure fails.
+# The two scenarios' eight robots at once failed in CI as 25 processes (the recorder missed
+# most messages) and here as nine (the route's knowing NMPC touched its obstacle, -0.015 m, a
+# perceiving one tracked 7 cm worse: two cores full); four robots at a time fit.  One rerun;
+# a second failure fails.
 @pytest.mark.flaky(reruns=1)
-def test_obstacles_only_the_plants_know_are_avoided_as_when_known(tmp_path, codegen):
-    robots = _robots(tmp_path)
-    system, up = run_system(tmp_path, robots, RUN)
+@pytest.mark.parametrize('scenario', ['circle', 'route'])
+def test_obstacles_only_the_plants_know_are_avoided_as_when_known(tmp_path, codegen, scenario):
+    robots = _robots(tmp_path, scenario)
+    system, up = run_system(tmp_path, robots, RUN, process_per='robot')
     rows = {}
     for robot in robots:
         recorded = read_run(system.bag_dir, robot.namespace)
@@ -92,12 +95,11 @@ def test_obstacles_only_the_plants_know_are_avoided_as_when_known(tmp_path, code
               f'{values.get("scans_used", "-")} | {values.get("obstacles_tracked", "-")} |')
     for name, (_, m, _) in rows.items():
         assert m.collisions == 0 and m.min_clearance_m > 0.0, (name, m.min_clearance_m)
-    for scenario in ('circle', 'route'):
-        for controller in ('nmpc', 'dfl'):
-            knows = rows[f'{scenario}_{controller}_knows'][1]
-            sees = rows[f'{scenario}_{controller}_sees'][1]
-            assert sees.path_rms_m <= knows.path_rms_m + RMS_ALLOWANCE, (
-                scenario, controller, knows.path_rms_m, sees.path_rms_m)
-            values = rows[f'{scenario}_{controller}_sees'][2]
-            assert int(values['scans_used']) >= 0.8 * RUN * SCAN_RATE, values
-            assert int(values['obstacles_known']) == 0
+    for controller in ('nmpc', 'dfl'):
+        knows = rows[f'{scenario}_{controller}_knows'][1]
+        sees = rows[f'{scenario}_{controller}_sees'][1]
+        assert sees.path_rms_m <= knows.path_rms_m + RMS_ALLOWANCE, (
+            scenario, controller, knows.path_rms_m, sees.path_rms_m)
+        values = rows[f'{scenario}_{controller}_sees'][2]
+        assert int(values['scans_used']) >= 0.8 * RUN * SCAN_RATE, values
+        assert int(values['obstacles_known']) == 0

@@ -444,14 +444,14 @@ def check_ran_and_stopped(system: System, codes: dict[str, int]) -> None:
 
 
 def run_system(tmp_path: Path, robots: list[Robot], seconds: float,
-               dt: float = 0.1) -> tuple[System, float]:
+               dt: float = 0.1, process_per: str = 'node') -> tuple[System, float]:
     """
     Run ``robots`` until each has driven ``seconds``, stop them in order, check each one.
 
-    The ``seconds`` count once every node reports.  Return the stopped system (its bag, its
-    witness) and the seconds it took to come up.
+    The ``seconds`` count once every node reports; ``process_per`` as :class:`System`'s.
+    Return the stopped system (its bag, its witness) and the seconds it took to come up.
     """
-    system = System(tmp_path, robots, dt)
+    system = System(tmp_path, robots, dt, process_per=process_per)
     try:
         up = system.wait_until_up()
         system.drive(seconds)
