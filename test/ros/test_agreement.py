@@ -3,13 +3,14 @@ The in-process loop and the system over DDS agree; neither controller collides (
 
 For each scenario -- the paper's, a figure-eight, and an unseen-like one (a wider circle off
 the origin, driven faster, two obstacles of different radii on it, the robot started 0.3 m /
-0.2 rad off its reference) -- five NMPC robots and five DFL robots (EKF, seeds 1-5) run at
-once over real DDS, each in its own namespace with its own plant (one world each: they do
-not see one another), a robot's three nodes in one process (``--process-per robot``: as 31
-processes the ten robots overfill two cores and the recorder misses most messages,
-docs/performance.md), one recorder.  The same seeds run in-process
-(``p3at sim``'s system: the same loops and a model of the transport).  Compared, per scenario
-and controller, over the first ``WINDOW`` seconds after each robot's trajectory clock:
+0.2 rad off its reference) -- and each controller, three robots (EKF, seeds 1-3) run at once
+over real DDS, each in its own namespace with its own plant (one world each: they do not see
+one another), every node a process, one recorder: 10 processes, as many robots as two cores
+carry with room to spare (a robot takes about 0.4 of a core; ten robots at once overfilled
+the cores, and the bag and the control loops with them, docs/performance.md).  The same
+seeds run in-process (``p3at sim``'s system: the same loops and a model of the transport).
+Compared, per scenario and controller, over the first ``WINDOW`` seconds after each robot's
+trajectory clock:
 
 - the mean path RMS (after the 10 s transient) within ``PATH_TOLERANCE`` (relative, with a
   floor in metres) of each other;
@@ -36,7 +37,7 @@ import yaml
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
-SEEDS = (1, 2, 3, 4, 5)
+SEEDS = (1, 2, 3)
 CONTROLLERS = ('nmpc', 'dfl')
 WINDOW = 20.0  # [s] after the trajectory clock: every obstacle of the scenarios passed
 RUN = 23.0  # [s] of the DDS system once every node reports
@@ -60,50 +61,49 @@ def _in_process(scenario: str, controller: str, seed: int) -> Metrics:
     return compute_metrics(truncated(sim.run(), WINDOW), World.from_config(sim.shared))
 
 
-def _robots(scenario: str) -> list[Robot]:
+def _robots(scenario: str, controller: str) -> list[Robot]:
     parameters = flat(SCENARIOS[scenario])
     pose = tuple(parameters.get('initial_pose', (2.3, 0.0, 1.7707963267948966)))
     return [Robot(f'{controller}{seed}', 'ekf', controller, seed=seed, initial_pose=pose,
                   parameters=parameters)
-            for controller in CONTROLLERS for seed in SEEDS]
+            for seed in SEEDS]
 
 
 @pytest.mark.timeout(400)
-# Ten robots, 11 processes on two cores. One rerun; a second failure fails.
+# One rerun; a second failure fails.
 @pytest.mark.flaky(reruns=1)
+@pytest.mark.parametrize('controller', CONTROLLERS)
 @pytest.mark.parametrize('scenario', ['paper', 'figure_eight', 'off_origin'])
-def test_in_process_and_dds_agree_and_nothing_collides(tmp_path, codegen, scenario):
-    robots = _robots(scenario)
-    system, up = run_system(tmp_path, robots, RUN, process_per='robot')
-    dds: dict[str, list[Metrics]] = {c: [] for c in CONTROLLERS}
+def test_in_process_and_dds_agree_and_nothing_collides(tmp_path, codegen, scenario, controller):
+    robots = _robots(scenario, controller)
+    system, up = run_system(tmp_path, robots, RUN)
+    dds: list[Metrics] = []
     for robot in robots:
         recorded = read_run(system.bag_dir, robot.namespace)
         run = recorded.run
         assert run.t[-1] >= WINDOW, (robot.namespace, run.t[-1])
-        dds[robot.controller].append(compute_metrics(truncated(run, WINDOW), recorded.world))
-    sim = {c: [_in_process(scenario, c, seed) for seed in SEEDS] for c in CONTROLLERS}
+        dds.append(compute_metrics(truncated(run, WINDOW), recorded.world))
+    sim = [_in_process(scenario, controller, seed) for seed in SEEDS]
 
-    print(f'\n== {scenario}: {len(robots)} robots up after {up:.0f} s, {WINDOW:g} s compared ==')
+    print(f'\n== {scenario}, {controller}: {len(robots)} robots up after {up:.0f} s, '
+          f'{WINDOW:g} s compared ==')
     print('| scenario | controller | path RMS m in-process | path RMS m DDS | '
           'min clearance m in-process | min clearance m DDS | collisions DDS |')
     print('|---|---|---|---|---|---|---|')
-    for c in CONTROLLERS:
-        row = [_mean(sim[c], 'path_rms_m'), _mean(dds[c], 'path_rms_m'),
-               _mean(sim[c], 'min_clearance_m'), _mean(dds[c], 'min_clearance_m')]
-        print(f'| {scenario} | {c} | {_pm(sim[c], "path_rms_m")} | {_pm(dds[c], "path_rms_m")} | '
-              f'{_pm(sim[c], "min_clearance_m")} | {_pm(dds[c], "min_clearance_m")} | '
-              f'{sum(m.collisions for m in dds[c])} of {len(dds[c])} runs |')
-        path_sim, path_dds, clear_sim, clear_dds = row
-        relative, floor = PATH_TOLERANCE
-        seeds = (c, _each(sim[c]), _each(dds[c]))
-        assert abs(path_dds - path_sim) <= max(relative * path_sim, floor,
-                                               NOISE * _se(sim[c], dds[c], 'path_rms_m')), seeds
-        if math.isfinite(clear_sim):
-            allowed = max(CLEARANCE_TOLERANCE, NOISE * _se(sim[c], dds[c], 'min_clearance_m'))
-            assert abs(clear_dds - clear_sim) <= allowed, seeds
-    for c in CONTROLLERS:
-        assert all(m.collisions == 0 and m.min_clearance_m > 0.0 for m in dds[c]), (
-            c, [m.min_clearance_m for m in dds[c]])
+    print(f'| {scenario} | {controller} | {_pm(sim, "path_rms_m")} | {_pm(dds, "path_rms_m")} | '
+          f'{_pm(sim, "min_clearance_m")} | {_pm(dds, "min_clearance_m")} | '
+          f'{sum(m.collisions for m in dds)} of {len(dds)} runs |')
+    path_sim, path_dds = _mean(sim, 'path_rms_m'), _mean(dds, 'path_rms_m')
+    clear_sim, clear_dds = _mean(sim, 'min_clearance_m'), _mean(dds, 'min_clearance_m')
+    relative, floor = PATH_TOLERANCE
+    seeds = (controller, _each(sim), _each(dds))
+    assert abs(path_dds - path_sim) <= max(relative * path_sim, floor,
+                                           NOISE * _se(sim, dds, 'path_rms_m')), seeds
+    if math.isfinite(clear_sim):
+        allowed = max(CLEARANCE_TOLERANCE, NOISE * _se(sim, dds, 'min_clearance_m'))
+        assert abs(clear_dds - clear_sim) <= allowed, seeds
+    assert all(m.collisions == 0 and m.min_clearance_m > 0.0 for m in dds), (
+        controller, [m.min_clearance_m for m in dds])
 
 
 def _mean(metrics: list[Metrics], name: str) -> float:
