@@ -294,8 +294,8 @@ class SharedConfig:
         (0.0,), 'circular obstacle centres, y [m]', name='obstacles.y', kind='floats',
         lo=-WORLD, hi=WORLD)
     obstacles_radius: tuple[float, ...] = param(
-        (0.3,), 'circular obstacle radii r_o [m]', name='obstacles.radius', kind='floats',
-        lo=0.0, lo_open=True, hi=100.0)
+        (0.3,), 'circular obstacle radii r_o [m]: from 1 mm (the square of a smaller one '
+        'can underflow in (19))', name='obstacles.radius', kind='floats', lo=1e-3, hi=100.0)
     obstacles_epsilon: tuple[float, ...] = param(
         (), 'relative back-off eps of (19) per obstacle; empty: obstacles.default_epsilon for all',
         name='obstacles.epsilon', kind='floats', lo=0.0, hi=10.0)

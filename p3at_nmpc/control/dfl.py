@@ -68,7 +68,8 @@ class DflConfig:
                       hi=1000.0)
     kd: float = param(0.7, 'derivative gain kd1 = kd2 of (24)', lo=0.0, hi=1000.0)
     xi_min: float = param(0.05, 'guard: the compensator state xi (= v) stays above this, '
-                          'since w divides by it [m/s]', lo=0.0, lo_open=True, hi=1.0)
+                          'since w divides by it [m/s]: from 1 mm/s (below, w overflowed at '
+                          'large gains)', lo=1e-3, hi=1.0)
     detour_d1: float = param(0.2, 'd1 of Fig. 2: the detour circle lies this far outside '
                              'the obstacle surface [m]', lo=0.0, hi=100.0)
     detour_d2: float = param(0.5, 'd2 of Fig. 2: the detour starts where the robot comes '

@@ -123,6 +123,13 @@ def test_array_elements_are_checked_for_type_finiteness_and_range():
     assert_one_line_naming(refusal(alpha, [0.1, 'x', 0.1, 0.1]), 'noise.alpha', 'not a number')
 
 
+def test_an_obstacle_radius_below_a_millimetre_is_refused():
+    # (19) divides by the inflated radius squared: 1e-200 m made it inf (a RuntimeWarning).
+    radius = spec(SharedConfig, 'obstacles.radius')
+    assert_one_line_naming(refusal(radius, [0.3, 1e-200]), 'obstacles.radius', '[0.001, 100]')
+    assert validate_value(radius, [0.001]) == (0.001,)
+
+
 def test_array_of_integers_becomes_a_tuple_of_floats():
     value = validate_value(spec(SharedConfig, 'initial_pose'), [1, 2, 3])
     assert value == (1.0, 2.0, 3.0)
