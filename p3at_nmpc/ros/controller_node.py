@@ -44,6 +44,7 @@ is published again with each new route (the timed reference, start to goal).
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from geometry_msgs.msg import Twist, TwistStamped
@@ -74,7 +75,8 @@ from ..perception.peer_predictions import PredictionConfig
 
 __all__ = ['ControllerNode']
 
-#: How long the shutdown waits for the readers to acknowledge the last zero command [s].
+#: How long the shutdown waits for the readers to acknowledge the last zero command and
+#: the last step's messages, in all [s].
 SHUTDOWN_ACK_TIMEOUT = 0.5
 #: ``obstacles/detected`` goes out when what the controller avoids changed, at most this
 #: often [s] (2 Hz: for rviz and the bag, not for control).
@@ -278,18 +280,27 @@ class ControllerNode(ConfiguredNode):
 
     def on_shutdown(self) -> None:
         """
-        Command zero velocity once before the node goes, and see that it is delivered.
+        Command zero velocity once before the node goes, and see that the last step arrives.
 
-        Destroyed right after publishing, the writer could drop the sample before a reliable
-        reader has it (the plant then drove on until its watchdog stopped it); so wait, at
-        most SHUTDOWN_ACK_TIMEOUT, until every reader has acknowledged it.
+        Destroyed right after publishing, a writer could drop a sample before a reliable
+        reader has it (the plant then drove on until its watchdog stopped it; a recorder lost
+        the last step's reference or compute time); so wait, at most SHUTDOWN_ACK_TIMEOUT in
+        all, until every reader of the zero command and of the step's reference, compute
+        time and plan has acknowledged them.
         """
         now = self.get_clock().now()
         u = self.loop.stop(now.nanoseconds * 1e-9)
         self._cmd_pub.publish(twist_msg(u[0], u[1], self._stamped, now.to_msg()))
-        if not self._cmd_pub.wait_for_all_acked(Duration(seconds=SHUTDOWN_ACK_TIMEOUT)):
-            self.get_logger().warning('the last zero cmd_vel was not acknowledged within '
-                                      f'{SHUTDOWN_ACK_TIMEOUT:g} s')
+        deadline = time.monotonic() + SHUTDOWN_ACK_TIMEOUT
+        late = []
+        for publisher in (self._cmd_pub, self._ref_pub, self._compute_pub, self._predicted_pub):
+            left = max(0.0, deadline - time.monotonic())
+            if publisher is not None and not publisher.wait_for_all_acked(
+                    Duration(seconds=left)):
+                late.append(publisher.topic_name)
+        if late:
+            self.get_logger().warning(f'the last messages on {", ".join(late)} were not '
+                                      f'acknowledged within {SHUTDOWN_ACK_TIMEOUT:g} s')
 
     def publish_diagnostics(self) -> None:
         """Publish the status (every second); the loop starts its figures afresh."""

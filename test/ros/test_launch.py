@@ -9,12 +9,16 @@ from pathlib import Path
 import subprocess
 import sys
 
+from p3at_nmpc.bag.reader import read_bag
 from p3at_nmpc.report.bag_run import read_run
 from p3at_nmpc.report.figures import compute_time_figure
 import pytest
 import yaml
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+#: Half a control period [ns]: a step's compute time and reference arrive within it.
+HALF_STEP = 50_000_000
 
 
 def _our_node_processes() -> list[int]:
@@ -65,9 +69,17 @@ def test_launch_records_reports_and_leaves_nothing_behind(tmp_path, estimator, c
         assert (out / figure).stat().st_size > 1000, figure
     metrics = json.loads((out / 'metrics.json').read_text())
     # every control step's compute time is in the bag (one per reference/current, both sent
-    # at every step the controller computed), and the report's Fig. 7 counts them all
+    # at every step the controller computed, the last step's acknowledged before the
+    # controller goes), counted from the first step the recorder heard on both topics (it
+    # subscribes them one after the other as it discovers them), and the report's Fig. 7
+    # counts them all
     steps = topics['/controller/compute_time']
-    assert steps == topics['/reference/current'] and steps > 200, topics
+    assert steps > 200, topics
+    times = read_bag(out / 'bag', ['/controller/compute_time', '/reference/current'])
+    both = max(times[topic][0][0] for topic in times) - HALF_STEP
+    heard = {topic: sum(1 for t, _ in messages if t >= both)
+             for topic, messages in times.items()}
+    assert heard['/controller/compute_time'] == heard['/reference/current'], heard
     assert metrics['compute_samples'] == steps
     lines = compute_time_figure(read_run(out / 'bag').run).axes[0].get_lines()
     assert f'controller ({steps} of {steps} steps)' in [line.get_label() for line in lines]
