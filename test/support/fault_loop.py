@@ -215,13 +215,17 @@ def stop_time(t: np.ndarray, poses: np.ndarray, twist: np.ndarray, after: float)
     The first sample after ``after`` with zero velocity follows the stop (the noise (14)
     vanishes with the command); the robot moved at the previous sample's velocity until
     then, so the distance between the two samples tells when it stopped: to the plant's
-    integration step without actuator noise, to a few ms with it.
+    integration step without actuator noise, to a few ms with it.  A robot that only
+    turned at the previous sample (``v`` zero there: a controller settling its heading at a
+    goal, or slowed to zero by the safety check) had stopped moving forward by then.
     """
     stopped = np.flatnonzero((t > after) & np.all(twist == 0.0, axis=1))
     assert len(stopped), 'the robot did not stop'
     i = stopped[0]
-    assert i > 0 and twist[i - 1, 0] > 0.0, 'the robot was not moving before'
-    return t[i - 1] + np.hypot(*(poses[i, :2] - poses[i - 1, :2])) / twist[i - 1, 0]
+    assert i > 0 and np.any(twist[i - 1] != 0.0), 'the robot was not moving before'
+    if twist[i - 1, 0] == 0.0:
+        return float(t[i - 1])
+    return t[i - 1] + np.hypot(*(poses[i, :2] - poses[i - 1, :2])) / abs(twist[i - 1, 0])
 
 
 def first_error(sim: Loop, role: str, since: float) -> float:
