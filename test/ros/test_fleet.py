@@ -41,9 +41,8 @@ def _fleet(name: str) -> dict:
 @pytest.mark.timeout(600)
 # One rerun, a second failure fails.
 @pytest.mark.flaky(reruns=1)
-@pytest.mark.parametrize('name, robots, meeting', [
-    ('circles', 3, ('robot1', 'robot2')), ('head_on', 2, ('robot1', 'robot2'))])
-def test_robots_avoid_one_another_over_dds(tmp_path, name, robots, meeting):
+@pytest.mark.parametrize('name, robots', [('circles', 3), ('head_on', 2)])
+def test_robots_avoid_one_another_over_dds(tmp_path, name, robots):
     fleet = tmp_path / 'fleet.yaml'
     fleet.write_text(yaml.safe_dump(_fleet(name)))
     out = tmp_path / 'run'
@@ -63,5 +62,5 @@ def test_robots_avoid_one_another_over_dds(tmp_path, name, robots, meeting):
         assert row['distance_covered'] >= COVERED, (ns, row)
     least = {tuple(p['pair']): p['min_distance_m'] for p in summary['pairs']}
     assert all(d > TOUCH for d in least.values()), least
-    assert least[meeting] < 2.0, least  # the encounter happened
+    assert least['robot1', 'robot2'] < 2.0, least  # the encounter happened
     assert Path(out, 'fleet.png').stat().st_size > 10_000
